@@ -1,0 +1,36 @@
+# Quick start on a fresh machine (python3, pip, make):  make demo   |   make test
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-dev
+
+.PHONY: demo test lint format bench bench-quick clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/python -m gpijax.demo --out out
+
+lint: $(STAMP)
+	$(BIN)/ruff check gpijax cec tests benchmarks
+	$(BIN)/ruff format --check gpijax cec tests benchmarks
+
+format: $(STAMP)
+	$(BIN)/ruff format gpijax cec tests benchmarks
+	$(BIN)/ruff check --fix gpijax cec tests benchmarks
+
+test: lint
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/python -m benchmarks.run --full
+
+bench-quick: $(STAMP)
+	$(BIN)/python -m benchmarks.run --quick
+
+clean:
+	rm -rf out .pytest_cache .ruff_cache

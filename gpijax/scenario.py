@@ -1,0 +1,494 @@
+"""The tracking problem as data: robot, world, reference, cost and episode.
+
+Every number of the reference problem (``shared/SCENARIO.md``) is a default here, so
+``Scenario()`` *is* the reference scenario. Scenarios are frozen dataclasses (pure data, no
+behaviour beyond small derived quantities) and round-trip through TOML::
+
+    >>> from gpijax.scenario import Scenario, load_scenario, dumps_toml, loads_toml
+    >>> s = Scenario()
+    >>> s.period
+    100
+    >>> loads_toml(dumps_toml(s)) == s
+    True
+
+A scenario file overrides any field; unknown keys, wrong types and impossible values are
+rejected with a one-line :class:`~gpijax.errors.ScenarioError` naming the key.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .errors import ScenarioError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class Robot:
+    """Unicycle robot: Euler step ``p += dt*v*(cos θ, sin θ)``, ``θ += dt*ω``, plus noise.
+
+    Attributes:
+        dt: time step Δ in seconds.
+        v_min, v_max: linear speed bounds (m/s).
+        w_min, w_max: yaw-rate bounds (rad/s).
+        noise_std: standard deviations of the additive Gaussian noise on (x, y, θ).
+    """
+
+    dt: float = 0.5
+    v_min: float = 0.0
+    v_max: float = 1.0
+    w_min: float = -1.0
+    w_max: float = 1.0
+    noise_std: tuple[float, float, float] = (0.04, 0.04, 0.004)
+
+    @property
+    def u_lower(self) -> np.ndarray:
+        return np.array([self.v_min, self.w_min])
+
+    @property
+    def u_upper(self) -> np.ndarray:
+        return np.array([self.v_max, self.w_max])
+
+
+@dataclass(frozen=True)
+class World:
+    """Rectangular workspace ``(xmin, xmax, ymin, ymax)`` minus disc obstacles ``(cx, cy, r)``."""
+
+    workspace: tuple[float, float, float, float] = (-3.0, 3.0, -3.0, 3.0)
+    obstacles: tuple[tuple[float, float, float], ...] = ((-2.0, -2.0, 0.5), (1.0, 2.0, 0.5))
+
+    def clearance(self, px, py, xp=np):
+        """Signed distance to the nearest obstacle edge (negative inside); +inf without obstacles."""
+        out = xp.full(xp.broadcast_shapes(xp.shape(px), xp.shape(py)), xp.inf)
+        for cx, cy, r in self.obstacles:
+            out = xp.minimum(out, xp.sqrt((px - cx) ** 2 + (py - cy) ** 2) - r)
+        return out
+
+    def in_workspace(self, px, py, xp=np):
+        x0, x1, y0, y1 = self.workspace
+        return (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
+
+    def is_free(self, px, py, xp=np):
+        """True where ``(px, py)`` lies in the free space: inside the workspace, outside every disc."""
+        return self.in_workspace(px, py, xp) & (self.clearance(px, py, xp) >= 0.0)
+
+
+# ----------------------------------------------------------------------------- references
+
+
+@dataclass(frozen=True)
+class Lissajous:
+    """``r = c + (A sin(a k Δ + δ), B sin(b k Δ))``, ``α = atan2(ṙ_y, ṙ_x)``; ``T = round(2π/(aΔ))``."""
+
+    kind: ClassVar[str] = "lissajous"
+    A: float = 2.0
+    B: float = 2.0
+    a: float = TWO_PI / 50.0
+    b: float = 3.0 * TWO_PI / 50.0
+    delta: float = math.pi / 2.0
+    center: tuple[float, float] = (0.0, 0.0)
+
+    def period(self, dt: float) -> int:
+        return int(round(TWO_PI / (self.a * dt)))
+
+    def table(self, dt: float) -> np.ndarray:
+        k = np.arange(self.period(dt) + 1) % self.period(dt)
+        s = k * dt
+        rx = self.center[0] + self.A * np.sin(self.a * s + self.delta)
+        ry = self.center[1] + self.B * np.sin(self.b * s)
+        alpha = np.arctan2(
+            self.B * self.b * np.cos(self.b * s), self.A * self.a * np.cos(self.a * s + self.delta)
+        )
+        return np.stack([rx, ry, alpha], axis=-1)
+
+
+@dataclass(frozen=True)
+class Circle:
+    """Counter-clockwise circle of ``radius`` about ``center``, one lap every ``period`` seconds."""
+
+    kind: ClassVar[str] = "circle"
+    center: tuple[float, float] = (0.0, 0.0)
+    radius: float = 1.5
+    period_s: float = 50.0
+
+    def period(self, dt: float) -> int:
+        return int(round(self.period_s / dt))
+
+    def table(self, dt: float) -> np.ndarray:
+        T = self.period(dt)
+        phi = TWO_PI * (np.arange(T + 1) % T) / T
+        rx = self.center[0] + self.radius * np.cos(phi)
+        ry = self.center[1] + self.radius * np.sin(phi)
+        return np.stack([rx, ry, _wrap(phi + math.pi / 2.0)], axis=-1)
+
+
+@dataclass(frozen=True)
+class Table:
+    """A reference given as rows ``(x, y, θ)``, one per step, treated as periodic (T = rows)."""
+
+    kind: ClassVar[str] = "table"
+    file: str = ""
+    rows: tuple[tuple[float, float, float], ...] = field(default=(), compare=True, repr=False)
+
+    def period(self, dt: float) -> int:
+        return len(self.rows)
+
+    def table(self, dt: float) -> np.ndarray:
+        arr = np.asarray(self.rows, dtype=float)
+        return np.concatenate([arr, arr[:1]], axis=0)
+
+
+Reference = Lissajous | Circle | Table
+REFERENCE_KINDS: dict[str, type] = {c.kind: c for c in (Lissajous, Circle, Table)}
+
+
+def _wrap(a):
+    r = np.mod(np.asarray(a) + math.pi, TWO_PI)
+    return np.where(r >= TWO_PI, 0.0, r) - math.pi
+
+
+def read_reference_csv(path: str | Path) -> tuple[tuple[float, float, float], ...]:
+    """Read ``x, y, theta`` rows; ``#`` comments and one header line ``x,y,theta`` are allowed."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"reference.file: cannot read {str(path)!r}: {exc.strerror}") from None
+    rows = []
+    for lineno, raw in enumerate(csv.reader(text.splitlines()), start=1):
+        cells = [c.strip() for c in raw]
+        if not cells or cells == [""] or cells[0].startswith("#"):
+            continue
+        if not rows and [c.lower() for c in cells] == ["x", "y", "theta"]:
+            continue
+        if len(cells) != 3:
+            raise ScenarioError(
+                f"{path.name} line {lineno}: expected 3 numbers x,y,theta, got {len(cells)} fields"
+            )
+        try:
+            vals = tuple(float(c) for c in cells)
+        except ValueError:
+            raise ScenarioError(
+                f"{path.name} line {lineno}: not a number in {','.join(cells)!r}"
+            ) from None
+        if not all(math.isfinite(v) for v in vals):
+            raise ScenarioError(f"{path.name} line {lineno}: non-finite value")
+        rows.append(vals)
+    if len(rows) < 2:
+        raise ScenarioError(
+            f"{path.name}: a reference table needs at least 2 rows, got {len(rows)}"
+        )
+    return tuple(rows)
+
+
+# ----------------------------------------------------------------------------- cost presets
+
+
+@dataclass(frozen=True)
+class Cost:
+    """Stage cost ``ℓ(e, u) = p̄ᵀ diag(Q) p̄ + q (1 - cos ē_θ)² + uᵀ diag(R) u`` with discount γ."""
+
+    preset: str = "tuned"
+    Q: tuple[float, float] = (10.0, 10.0)
+    q: float = 50.0
+    R: tuple[float, float] = (0.5, 0.1)
+    gamma: float = 0.9
+
+
+COST_PRESETS: dict[str, Cost] = {
+    # The design report's hyper-parameters (R penalises speed itself, so the policy lags).
+    "seed": Cost(preset="seed", Q=(3.5, 7.0), q=7000.0, R=(8.0, 0.1), gamma=0.7),
+    # Tracking-oriented weights; see README "Choosing the defaults" for the measurements.
+    "tuned": Cost(preset="tuned", Q=(10.0, 10.0), q=50.0, R=(0.5, 0.1), gamma=0.9),
+}
+
+
+@dataclass(frozen=True)
+class Episode:
+    """Closed-loop episode: start state ``(x, y, θ)`` and number of steps."""
+
+    start: tuple[float, float, float] = (1.5, 0.0, math.pi / 2.0)
+    steps: int = 240
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """The whole problem. ``Scenario()`` is the reference scenario of SCENARIO.md."""
+
+    robot: Robot = Robot()
+    world: World = World()
+    reference: Reference = Lissajous()
+    cost: Cost = COST_PRESETS["tuned"]
+    episode: Episode = Episode()
+
+    @property
+    def period(self) -> int:
+        """Period T of the reference, in steps."""
+        return self.reference.period(self.robot.dt)
+
+    def reference_table(self) -> np.ndarray:
+        """Array ``(T + 1, 3)`` of ``(r_x, r_y, α)`` for k = 0..T (row T equals row 0)."""
+        return self.reference.table(self.robot.dt)
+
+    def reference_at(self, k) -> np.ndarray:
+        """Reference ``(r_x, r_y, α)`` at step(s) ``k`` (taken modulo T)."""
+        return self.reference_table()[np.asarray(k) % self.period]
+
+    def with_preset(self, name: str) -> Scenario:
+        if name not in COST_PRESETS:
+            raise ScenarioError(
+                f"cost.preset: unknown preset {name!r} (choose from {', '.join(COST_PRESETS)})"
+            )
+        return dataclasses.replace(self, cost=COST_PRESETS[name])
+
+
+# ----------------------------------------------------------------------------- TOML I/O
+
+_SECTIONS = {"robot": Robot, "world": World, "cost": Cost, "episode": Episode}
+
+
+def _coerce(key: str, value: Any, annotation: str) -> Any:
+    """Check ``value`` against a field annotation (as a string) and return it normalised."""
+
+    def number(v, where=key):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ScenarioError(f"{where} must be a number, got {type(v).__name__} {v!r}")
+        if not math.isfinite(v):
+            raise ScenarioError(f"{where} must be finite, got {v!r}")
+        return float(v)
+
+    ann = annotation.replace(" ", "")
+    if ann == "float":
+        return number(value)
+    if ann == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{key} must be an integer, got {type(value).__name__} {value!r}")
+        return value
+    if ann == "str":
+        if not isinstance(value, str):
+            raise ScenarioError(f"{key} must be a string, got {type(value).__name__} {value!r}")
+        return value
+    if ann.startswith("tuple[tuple[float,float,float],..."):
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(f"{key} must be a list of [x, y, radius] triples")
+        out = []
+        for i, item in enumerate(value):
+            if not isinstance(item, (list, tuple)) or len(item) != 3:
+                raise ScenarioError(f"{key}[{i}] must be a list of 3 numbers")
+            out.append(tuple(number(v, f"{key}[{i}]") for v in item))
+        return tuple(out)
+    if ann.startswith("tuple[float"):
+        n = ann.count("float")
+        if not isinstance(value, (list, tuple)) or len(value) != n:
+            raise ScenarioError(f"{key} must be a list of {n} numbers, got {value!r}")
+        return tuple(number(v, f"{key}[{i}]") for i, v in enumerate(value))
+    raise AssertionError(f"unhandled annotation {annotation}")  # pragma: no cover
+
+
+def _build(cls: type, base: Any, section: str, values: dict) -> Any:
+    if not isinstance(values, dict):
+        raise ScenarioError(f"{section} must be a table")
+    names = {f.name: f for f in dataclasses.fields(cls) if f.init and f.name != "rows"}
+    kwargs = {}
+    for key, value in values.items():
+        if key not in names:
+            raise ScenarioError(f"unknown key '{section}.{key}' (known: {', '.join(names)})")
+        kwargs[key] = _coerce(f"{section}.{key}", value, str(names[key].type))
+    return dataclasses.replace(base, **kwargs) if base is not None else cls(**kwargs)
+
+
+def from_dict(data: dict, base: Scenario | None = None, root: Path | None = None) -> Scenario:
+    """Build and validate a scenario from a nested dict (the parsed TOML), on top of ``base``."""
+    s = base or Scenario()
+    for section in data:
+        if section not in (*_SECTIONS, "reference"):
+            raise ScenarioError(
+                f"unknown section '{section}' (known: robot, world, reference, cost, episode)"
+            )
+    parts = {"robot": s.robot, "world": s.world, "cost": s.cost, "episode": s.episode}
+    for name, cls in _SECTIONS.items():
+        if name not in data:
+            continue
+        values = dict(data[name]) if isinstance(data[name], dict) else data[name]
+        base_part = parts[name]
+        if name == "cost" and isinstance(values, dict) and "preset" in values:
+            preset = values["preset"]
+            if preset not in COST_PRESETS:
+                raise ScenarioError(
+                    f"cost.preset: unknown preset {preset!r} (choose from {', '.join(COST_PRESETS)})"
+                )
+            base_part = COST_PRESETS[preset]
+        parts[name] = _build(cls, base_part, name, values)
+    reference = s.reference
+    if "reference" in data:
+        ref = data["reference"]
+        if not isinstance(ref, dict):
+            raise ScenarioError("reference must be a table")
+        ref = dict(ref)
+        kind = ref.pop("kind", reference.kind)
+        if kind not in REFERENCE_KINDS:
+            raise ScenarioError(
+                f"reference.kind: unknown kind {kind!r} (choose from {', '.join(REFERENCE_KINDS)})"
+            )
+        cls = REFERENCE_KINDS[kind]
+        reference = _build(cls, reference if type(reference) is cls else None, "reference", ref)
+        if cls is Table:
+            if not reference.file:
+                raise ScenarioError("reference.file: a table reference needs a CSV file")
+            path = Path(reference.file)
+            if not path.is_absolute() and root is not None:
+                path = root / path
+            reference = Table(file=str(path.resolve()), rows=read_reference_csv(path))
+    scenario = Scenario(reference=reference, **parts)
+    validate(scenario)
+    return scenario
+
+
+def validate(s: Scenario) -> None:
+    """Raise :class:`ScenarioError` (one line, naming the key) if ``s`` is not a sound problem."""
+    r, w, c, e = s.robot, s.world, s.cost, s.episode
+    if r.dt <= 0:
+        raise ScenarioError(f"robot.dt must be positive, got {r.dt}")
+    if r.v_min > r.v_max:
+        raise ScenarioError(f"robot.v_min ({r.v_min}) exceeds robot.v_max ({r.v_max})")
+    if r.w_min > r.w_max:
+        raise ScenarioError(f"robot.w_min ({r.w_min}) exceeds robot.w_max ({r.w_max})")
+    if min(r.noise_std) < 0:
+        raise ScenarioError(f"robot.noise_std must be non-negative, got {list(r.noise_std)}")
+    x0, x1, y0, y1 = w.workspace
+    if not (x0 < x1 and y0 < y1):
+        raise ScenarioError(
+            f"world.workspace must be [xmin, xmax, ymin, ymax] with min < max, got {list(w.workspace)}"
+        )
+    for i, (cx, cy, rad) in enumerate(w.obstacles):
+        if rad <= 0:
+            raise ScenarioError(f"world.obstacles[{i}]: radius must be positive, got {rad}")
+        if not (x0 <= cx <= x1 and y0 <= cy <= y1):
+            raise ScenarioError(
+                f"world.obstacles[{i}]: centre ({cx}, {cy}) is outside the workspace"
+            )
+    ref = s.reference
+    if isinstance(ref, Lissajous) and ref.a <= 0:
+        raise ScenarioError(f"reference.a must be positive (it sets the period), got {ref.a}")
+    if isinstance(ref, Circle):
+        if ref.period_s <= 0:
+            raise ScenarioError(f"reference.period_s must be positive, got {ref.period_s}")
+        if ref.radius <= 0:
+            raise ScenarioError(f"reference.radius must be positive, got {ref.radius}")
+    if s.period < 2:
+        raise ScenarioError(
+            f"reference period is {s.period} steps at dt={r.dt}; it must be at least 2"
+        )
+    if min(c.Q) < 0 or min(c.R) < 0 or c.q < 0:
+        raise ScenarioError("cost.Q, cost.q and cost.R must be non-negative")
+    if not 0.0 < c.gamma < 1.0:
+        raise ScenarioError(f"cost.gamma must lie in (0, 1), got {c.gamma}")
+    if e.steps <= 0:
+        raise ScenarioError(f"episode.steps must be positive, got {e.steps}")
+    sx, sy, _ = e.start
+    if not (x0 <= sx <= x1 and y0 <= sy <= y1):
+        raise ScenarioError(f"episode.start ({sx}, {sy}) is outside the workspace")
+
+
+def to_dict(s: Scenario) -> dict:
+    """Nested dict of every field (the inverse of :func:`from_dict`)."""
+
+    def plain(obj):
+        out = {}
+        for f in dataclasses.fields(obj):
+            if f.name == "rows":
+                continue
+            v = getattr(obj, f.name)
+            out[f.name] = (
+                [list(x) if isinstance(x, tuple) else x for x in v] if isinstance(v, tuple) else v
+            )
+        return out
+
+    return {
+        "robot": plain(s.robot),
+        "world": plain(s.world),
+        "reference": {"kind": s.reference.kind, **plain(s.reference)},
+        "cost": plain(s.cost),
+        "episode": plain(s.episode),
+    }
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(type(v))  # pragma: no cover
+
+
+def dumps_toml(s: Scenario) -> str:
+    """The resolved scenario as TOML text (every field, so it round-trips through the loader)."""
+    lines = []
+    for section, values in to_dict(s).items():
+        lines.append(f"[{section}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def loads_toml(text: str, base: Scenario | None = None, root: Path | None = None) -> Scenario:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"invalid TOML: {exc}") from None
+    return from_dict(data, base=base, root=root)
+
+
+def parse_override(text: str) -> dict:
+    """``'cost.q=50'`` → ``{'cost': {'q': 50}}`` (the value in TOML syntax)."""
+    key, sep, value = text.partition("=")
+    parts = key.strip().split(".")
+    if not sep or len(parts) != 2 or not all(parts):
+        raise ScenarioError(f"--set {text!r}: expected SECTION.KEY=VALUE, e.g. cost.q=50")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()  # bare strings such as preset names
+    return {parts[0]: {parts[1]: parsed}}
+
+
+def load_scenario(
+    path: str | Path | None = None,
+    overrides: list[str] | tuple[str, ...] = (),
+    preset: str | None = None,
+) -> Scenario:
+    """Load a scenario: defaults, then the TOML file (if any), then the cost preset, then overrides."""
+    s = Scenario()
+    if path is not None:
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except OSError as exc:
+            raise ScenarioError(f"cannot read scenario file {str(p)!r}: {exc.strerror}") from None
+        try:
+            s = loads_toml(text, root=p.parent)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{p.name}: {exc}") from None
+    if preset is not None:
+        s = s.with_preset(preset)
+    for item in overrides:
+        s = from_dict(parse_override(item), base=s)
+    return s
