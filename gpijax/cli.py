@@ -62,7 +62,9 @@ def _add_gpi_args(p: argparse.ArgumentParser) -> None:
         default=d.eval_sweeps,
         help="policy-evaluation sweeps per improvement",
     )
-    p.add_argument("--tol", type=float, default=d.tol, help="sup-norm Bellman residual tolerance")
+    p.add_argument(
+        "--tol", type=float, default=d.tol, help="relative sup-norm Bellman residual tolerance"
+    )
     p.add_argument("--max-iter", type=int, default=d.max_iter, help="maximum improvements")
     p.add_argument(
         "--obstacle-cost",

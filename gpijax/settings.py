@@ -37,7 +37,9 @@ class SolverSettings:
         transition: ``"interp"`` (Gauss-Hermite noise + multilinear weights; mean exact) or
             ``"gaussian"`` (the seed's: density on a 3×3×3 stencil, normalised).
         eval_sweeps: policy-evaluation sweeps m per improvement (0 = value iteration).
-        tol: stop when the policy is stable and the sup-norm Bellman residual is below this.
+        tol: stop when the policy is stable and the sup-norm Bellman residual ``‖T V - V‖∞``,
+            relative to ``max(1, ‖T V‖∞)``, is below this (scale-free: values reach
+            ``obstacle_cost / (1 - γ)``, where float32 resolves about 1e-7 relative).
         max_iter: maximum number of improvements.
         obstacle_cost: stage cost of a node whose position lies outside the free space.
         quadrature: Gauss-Hermite points per axis for the ``interp`` model.
@@ -48,7 +50,7 @@ class SolverSettings:
     extent: float = 1.0
     transition: str = "interp"
     eval_sweeps: int = 20
-    tol: float = 1e-3
+    tol: float = 1e-5
     max_iter: int = 60
     obstacle_cost: float = 1000.0
     quadrature: int = 3

@@ -1,0 +1,127 @@
+"""The time-indexed tracking-error grid (NumPy only, so the lookup controller can use it).
+
+States are ``(t, e_x, e_y, e_θ)`` with ``t = 0..T-1`` one slice per step of the reference period,
+e_x and e_y on ``NX`` / ``NY`` uniform nodes over ``[-E, E]`` (ends included), and e_θ on ``NTH``
+nodes ``-π + 2π j / NTH`` (periodic). Flat state index within a time slice (C order)::
+
+    s = (ix * NY + iy) * NTH + ith
+
+Example::
+
+    >>> g = ErrorGrid(nx=21, ny=21, nth=40, extent=1.0, period=100)
+    >>> g.shape, g.hx
+    ((100, 21, 21, 40), 0.1)
+    >>> g.nearest_index([0.04, -1.3, 3.1])  # e_y clamped to the edge, θ wraps to -π
+    (np.int64(10), np.int64(0), np.int64(0))
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class ErrorGrid:
+    """Uniform grid over the tracking error; owns coordinates, spacing and index maps."""
+
+    nx: int
+    ny: int
+    nth: int
+    extent: float
+    period: int
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        return (self.period, self.nx, self.ny, self.nth)
+
+    @property
+    def slice_shape(self) -> tuple[int, int, int]:
+        return (self.nx, self.ny, self.nth)
+
+    @property
+    def states_per_slice(self) -> int:
+        return self.nx * self.ny * self.nth
+
+    @property
+    def n_states(self) -> int:
+        return self.period * self.states_per_slice
+
+    @property
+    def hx(self) -> float:
+        return 2.0 * self.extent / (self.nx - 1)
+
+    @property
+    def hy(self) -> float:
+        return 2.0 * self.extent / (self.ny - 1)
+
+    @property
+    def hth(self) -> float:
+        return TWO_PI / self.nth
+
+    @property
+    def ex(self) -> np.ndarray:
+        return np.linspace(-self.extent, self.extent, self.nx)
+
+    @property
+    def ey(self) -> np.ndarray:
+        return np.linspace(-self.extent, self.extent, self.ny)
+
+    @property
+    def eth(self) -> np.ndarray:
+        return -math.pi + self.hth * np.arange(self.nth)
+
+    def flat_index(self, ix, iy, ith):
+        """Flat index of a node within its time slice."""
+        return (np.asarray(ix) * self.ny + np.asarray(iy)) * self.nth + np.asarray(ith)
+
+    def unravel(self, s):
+        """Inverse of :meth:`flat_index`: ``(ix, iy, ith)``."""
+        return np.unravel_index(s, self.slice_shape)
+
+    def fractional_index(self, e):
+        """Continuous node coordinates ``(fx, fy, fθ)`` of errors ``e`` (``fθ`` not wrapped)."""
+        e = np.asarray(e, dtype=float)
+        return (
+            (e[..., 0] + self.extent) / self.hx,
+            (e[..., 1] + self.extent) / self.hy,
+            (e[..., 2] + math.pi) / self.hth,
+        )
+
+    def outside(self, e) -> np.ndarray:
+        """True where the position error lies beyond the grid (it will be clamped)."""
+        e = np.asarray(e, dtype=float)
+        return (np.abs(e[..., 0]) > self.extent) | (np.abs(e[..., 1]) > self.extent)
+
+    def nearest_index(self, e):
+        """Nearest node ``(ix, iy, ith)``; positions clamped to the grid, θ periodic."""
+        fx, fy, fth = self.fractional_index(e)
+        ix = np.clip(np.rint(fx), 0, self.nx - 1).astype(np.int64)
+        iy = np.clip(np.rint(fy), 0, self.ny - 1).astype(np.int64)
+        ith = np.mod(np.rint(fth), self.nth).astype(np.int64)
+        return ix, iy, ith
+
+    def multilinear(self, e):
+        """Corner indices ``(ix, iy, ith)`` (each ``(..., 8)``) and weights of multilinear interpolation."""
+        fx, fy, fth = self.fractional_index(e)
+        fx = np.clip(fx, 0.0, self.nx - 1.0)
+        fy = np.clip(fy, 0.0, self.ny - 1.0)
+        x0 = np.clip(np.floor(fx), 0, self.nx - 2).astype(np.int64)
+        y0 = np.clip(np.floor(fy), 0, self.ny - 2).astype(np.int64)
+        t0 = np.floor(fth).astype(np.int64)
+        ax, ay, at = fx - x0, fy - y0, fth - t0
+        ix, iy, ith, w = [], [], [], []
+        for dx in (0, 1):
+            for dy in (0, 1):
+                for dt in (0, 1):
+                    ix.append(x0 + dx)
+                    iy.append(y0 + dy)
+                    ith.append(np.mod(t0 + dt, self.nth))
+                    w.append(
+                        (ax if dx else 1 - ax) * (ay if dy else 1 - ay) * (at if dt else 1 - at)
+                    )
+        return np.stack(ix, -1), np.stack(iy, -1), np.stack(ith, -1), np.stack(w, -1)

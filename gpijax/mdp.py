@@ -1,0 +1,113 @@
+r"""The discretized problem: grid, control table, stage costs and transition axes.
+
+Built from a :class:`~gpijax.scenario.Scenario` and :class:`~gpijax.settings.SolverSettings`
+(NumPy only; the JAX kernels in :mod:`gpijax.solver` consume it).
+
+Stage cost on the grid (seed eq. 13), split as ``ℓ'(t, e, u) = ℓ_s(t, e) + ℓ_u(u)``:
+
+.. math::
+
+    ℓ_s(t, e) = p̄ᵀ Q p̄ + q (1 - \cos ē_θ)^2 + c_{obs}\,[r_t + p̄ \notin \mathcal F],
+    \qquad ℓ_u(u) = uᵀ R u,
+
+where ``c_obs`` is the prohibitive cost of a node whose position lies inside an obstacle or
+outside the workspace (the seed's "∞", configurable as ``obstacle_cost``).
+
+Noise-free means (seed eq. 5-6) from node ``(x, y, θ)`` at time t under ``(v, ω)``::
+
+    x̄' = x + Δ v cos(θ + α_t) + r_{x,t} - r_{x,t+1}
+    ȳ' = y + Δ v sin(θ + α_t) + r_{y,t} - r_{y,t+1}
+    θ̄' = θ + Δ ω + α_t - α_{t+1}           (periodic axis)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .grid import ErrorGrid
+from .scenario import Scenario
+from .settings import SolverSettings
+from .transitions import AxisSpec
+
+
+@dataclass(frozen=True)
+class DiscreteMDP:
+    """Everything the solver needs, as plain arrays and static specs.
+
+    Attributes:
+        grid: the error grid (T slices).
+        v, w: control nodes ``(NV,)`` and ``(NW,)``; control index ``u = iv * NW + iw``.
+        reference: ``(T + 1, 3)`` reference table ``(r_x, r_y, α)``.
+        stage_state: ``(T, NX, NY, NTH)`` state part of the stage cost (float32).
+        stage_control: ``(NV, NW)`` control part ``uᵀ R u``.
+        gamma, dt: discount and time step.
+        axes: :class:`AxisSpec` for x, y, θ (noise and transition model per axis).
+    """
+
+    grid: ErrorGrid
+    v: np.ndarray
+    w: np.ndarray
+    reference: np.ndarray
+    stage_state: np.ndarray
+    stage_control: np.ndarray
+    gamma: float
+    dt: float
+    axes: tuple[AxisSpec, AxisSpec, AxisSpec]
+
+    @property
+    def n_controls(self) -> int:
+        return len(self.v) * len(self.w)
+
+    @property
+    def controls(self) -> np.ndarray:
+        """``(U, 2)`` table of ``(v, ω)``, row ``iv * NW + iw``."""
+        vv, ww = np.meshgrid(self.v, self.w, indexing="ij")
+        return np.stack([vv.ravel(), ww.ravel()], axis=-1)
+
+    @property
+    def K(self) -> int:
+        """Transition pairs per (state, control)."""
+        return self.axes[0].width * self.axes[1].width * self.axes[2].width
+
+
+def control_nodes(lo: float, hi: float, n: int) -> np.ndarray:
+    """``n`` uniform nodes over ``[lo, hi]`` with the ends included (the midpoint when n = 1)."""
+    return np.array([(lo + hi) / 2.0]) if n == 1 else np.linspace(lo, hi, n)
+
+
+def build_mdp(scenario: Scenario, settings: SolverSettings) -> DiscreteMDP:
+    """Discretize ``scenario`` on the grid of ``settings``."""
+    nx, ny, nth = settings.res
+    grid = ErrorGrid(nx=nx, ny=ny, nth=nth, extent=settings.extent, period=scenario.period)
+    rb, c = scenario.robot, scenario.cost
+    v = control_nodes(rb.v_min, rb.v_max, settings.controls[0])
+    w = control_nodes(rb.w_min, rb.w_max, settings.controls[1])
+    ref = scenario.reference_table()
+    ex, ey, eth = np.meshgrid(grid.ex, grid.ey, grid.eth, indexing="ij")
+    track = c.Q[0] * ex**2 + c.Q[1] * ey**2 + c.q * (1.0 - np.cos(eth)) ** 2
+    px = ref[:-1, 0, None, None] + grid.ex[None, :, None]
+    py = ref[:-1, 1, None, None] + grid.ey[None, None, :]
+    blocked = ~scenario.world.is_free(px, py)  # (T, NX, NY)
+    stage = track[None] + settings.obstacle_cost * blocked[..., None]
+    stage_u = c.R[0] * v[:, None] ** 2 + c.R[1] * w[None, :] ** 2
+    sx, sy, sth = rb.noise_std
+    kw = {"model": settings.transition, "quadrature": settings.quadrature}
+    axes = (
+        AxisSpec(lo=-settings.extent, h=grid.hx, n=nx, sigma=float(sx), periodic=False, **kw),
+        AxisSpec(lo=-settings.extent, h=grid.hy, n=ny, sigma=float(sy), periodic=False, **kw),
+        AxisSpec(lo=-math.pi, h=grid.hth, n=nth, sigma=float(sth), periodic=True, **kw),
+    )
+    return DiscreteMDP(
+        grid=grid,
+        v=v,
+        w=w,
+        reference=ref,
+        stage_state=stage.astype(np.float32),
+        stage_control=stage_u.astype(np.float32),
+        gamma=float(c.gamma),
+        dt=float(rb.dt),
+        axes=axes,
+    )

@@ -1,0 +1,125 @@
+r"""Transition probabilities on the error grid, in JAX (jit-compiled, batched).
+
+The error dynamics (seed eq. 5-6) have additive, state-independent Gaussian noise with a
+diagonal covariance, and the grid is a tensor product, so the next-state distribution of every
+(t, state, control) is a product of three 1-D *rows* (node indices and weights), one per axis:
+
+.. math::
+
+    P(e' = (x_i, y_j, θ_k) \mid t, e, u) = w^x_i\, w^y_j\, w^θ_k ,
+
+where each row depends only on the noise-free mean along its axis. Two models (``--transition``):
+
+``interp``
+    Gauss-Hermite quadrature of the noise (``quadrature`` points per axis), then the hat
+    (linear-interpolation) weights of each quadrature point. Inside the grid the mean is
+    preserved exactly: :math:`\sum_i w^x_i x_i = \bar x`.
+``gaussian``
+    The seed's model: the Gaussian density :math:`N(\text{node}; \bar e, σ^2)` on a 3-node stencil
+    around the nearest node (3×3×3 in all), shifted inside the grid, normalised to sum to 1.
+
+Means that leave the position grid are clamped to its boundary; θ is periodic. Rows have a fixed
+width K1 per axis, so a full distribution is ``K = K1x·K1y·K1θ`` (index, probability) pairs.
+
+Example::
+
+    >>> import jax.numpy as jnp
+    >>> from gpijax.transitions import AxisSpec, axis_rows
+    >>> ax = AxisSpec(lo=-1.0, h=0.5, n=5, sigma=0.0, periodic=False, model="interp", quadrature=3)
+    >>> idx, w = axis_rows(jnp.array([0.25]), ax)
+    >>> idx.tolist(), w.tolist()  # halfway between the nodes 0.0 and 0.5
+    ([[2, 3]], [[0.5, 0.5]])
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+
+
+def gauss_hermite(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights with ``E[f(ξ)] ≈ Σ w_q f(ξ_q)`` for ``ξ ~ N(0, 1)`` (weights sum to 1)."""
+    x, w = np.polynomial.hermite_e.hermegauss(n)
+    return x, w / w.sum()
+
+
+@dataclass(frozen=True)
+class AxisSpec:
+    """One grid axis: first node ``lo``, spacing ``h``, ``n`` nodes, noise ``sigma`` along it."""
+
+    lo: float
+    h: float
+    n: int
+    sigma: float
+    periodic: bool
+    model: str = "interp"
+    quadrature: int = 3
+
+    @property
+    def width(self) -> int:
+        """Fixed row width K1: the most nodes one row can touch."""
+        if self.model == "gaussian":
+            return min(3, self.n)
+        if self.sigma == 0.0 or self.quadrature == 1:
+            span = 0.0
+        else:
+            span = 2.0 * self.sigma * float(np.max(np.abs(gauss_hermite(self.quadrature)[0])))
+        return min(int(math.ceil(span / self.h - 1e-12)) + 2, self.n)
+
+
+def axis_rows(mean, ax: AxisSpec):
+    """Row indices ``(..., K1)`` (int32) and weights ``(..., K1)`` for noise-free means ``mean``.
+
+    Weights are non-negative and sum to 1. Non-periodic axes clamp the mean (and the quadrature
+    points) to ``[lo, lo + (n-1) h]``; periodic axes wrap the indices.
+    """
+    K = ax.width
+    f = (mean - ax.lo) / ax.h
+    if not ax.periodic:
+        f = jnp.clip(f, 0.0, ax.n - 1.0)
+    if ax.model == "interp":
+        if ax.sigma > 0.0 and ax.quadrature > 1:
+            xi, wq = gauss_hermite(ax.quadrature)
+        else:
+            xi, wq = np.zeros(1), np.ones(1)
+        fq = f[..., None] + (ax.sigma / ax.h) * jnp.asarray(xi, dtype=f.dtype)
+        if not ax.periodic:
+            fq = jnp.clip(fq, 0.0, ax.n - 1.0)
+        j0 = jnp.floor(jnp.min(fq, axis=-1))
+        if not ax.periodic:
+            j0 = jnp.clip(j0, 0, ax.n - K)
+        j = j0[..., None] + jnp.arange(K, dtype=f.dtype)
+        hat = jnp.maximum(0.0, 1.0 - jnp.abs(fq[..., :, None] - j[..., None, :]))
+        w = jnp.einsum("q,...qk->...k", jnp.asarray(wq, dtype=f.dtype), hat)
+    else:
+        c = jnp.round(f)
+        if not ax.periodic:
+            c = jnp.clip(c, (K - 1) // 2, ax.n - 1 - K // 2)
+        j = c[..., None] - (K - 1) // 2 + jnp.arange(K, dtype=f.dtype)
+        d2 = (j - f[..., None]) ** 2
+        if ax.sigma > 0.0:
+            logw = -d2 * (ax.h**2 / (2.0 * ax.sigma**2))
+            w = jnp.exp(logw - jnp.max(logw, axis=-1, keepdims=True))
+        else:
+            w = (d2 == jnp.min(d2, axis=-1, keepdims=True)).astype(f.dtype)
+        w = w / jnp.sum(w, axis=-1, keepdims=True)
+    idx = j.astype(jnp.int32)
+    if ax.periodic:
+        idx = jnp.mod(idx, ax.n)
+    return idx, w
+
+
+def dense_rows(idx, w, n: int):
+    """Scatter rows into dense ``(..., n)`` matrices: ``M[..., j] = Σ_k w_k [idx_k = j]``."""
+    return jnp.sum(w[..., None] * (idx[..., None] == jnp.arange(n)), axis=-2)
+
+
+def product_rows(ix, wx, iy, wy, ith, wth, ny: int, nth: int):
+    """Combine per-axis rows ``(..., K1)`` into flat next-state indices and probabilities ``(..., K)``."""
+    idx = (ix[..., :, None, None] * ny + iy[..., None, :, None]) * nth + ith[..., None, None, :]
+    p = wx[..., :, None, None] * wy[..., None, :, None] * wth[..., None, None, :]
+    shape = idx.shape[:-3] + (-1,)
+    return idx.reshape(shape), p.reshape(shape)
