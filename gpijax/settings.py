@@ -49,7 +49,7 @@ class SolverSettings:
     controls: tuple[int, int] = (11, 21)
     extent: float = 1.0
     transition: str = "interp"
-    eval_sweeps: int = 20
+    eval_sweeps: int = 5
     tol: float = 1e-5
     max_iter: int = 60
     obstacle_cost: float = 1000.0

@@ -1,0 +1,21 @@
+import os
+
+import pytest
+
+from gpijax.scenario import load_scenario
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("GPIJAX_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+@pytest.fixture(scope="session")
+def tiny_scenario():
+    """A circle reference with period 8 steps, so exact dense solutions fit in a test."""
+    return load_scenario(
+        overrides=['reference.kind="circle"', "reference.radius=1.5", "reference.period_s=4.0"]
+    )
+
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")

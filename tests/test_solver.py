@@ -1,0 +1,106 @@
+"""The solver against an exact policy iteration written independently (dense NumPy)."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gpijax.errors import GpijaxError
+from gpijax.mdp import build_mdp
+from gpijax.mdp_export import mdp_arrays
+from gpijax.settings import SolverSettings
+from gpijax.solver import Kernels, check_memory, estimate_memory, solve
+
+TINY = dict(res=(5, 5, 8), controls=(3, 3), extent=1.0, eval_sweeps=10, tol=1e-6)
+
+
+def exact_policy_iteration(nxt, prob, cost, gamma, iters=100):
+    """Howard's policy iteration: (I - γ P_π) V = ℓ_π solved directly, then greedy improvement."""
+    T, S, U, K = nxt.shape
+    N = T * S
+    nxt, prob, cost = nxt.reshape(N, U, K), prob.reshape(N, U, K), cost.reshape(N, U)
+    pi = np.zeros(N, dtype=int)
+    rows = np.repeat(np.arange(N), K)
+    for _ in range(iters):
+        P = np.zeros((N, N))
+        np.add.at(P, (rows, nxt[np.arange(N), pi].ravel()), prob[np.arange(N), pi].ravel())
+        V = np.linalg.solve(np.eye(N) - gamma * P, cost[np.arange(N), pi])
+        Q = cost + gamma * np.sum(prob * V[nxt], axis=-1)
+        best = Q.min(axis=1)
+        keep = Q[np.arange(N), pi] <= best + 1e-10 * np.maximum(np.abs(best), 1)
+        new = np.where(keep, pi, Q.argmin(axis=1))
+        if np.array_equal(new, pi):
+            return V.reshape(T, S), pi.reshape(T, S), Q.reshape(T, S, U)
+        pi = new
+    raise AssertionError("exact PI did not converge")
+
+
+@pytest.mark.parametrize("transition", ["interp", "gaussian"])
+def test_matches_exact_policy_iteration(tiny_scenario, transition):
+    settings = SolverSettings(transition=transition, **TINY)
+    arr = mdp_arrays(tiny_scenario, settings)
+    V_ex, pi_ex, Q_ex = exact_policy_iteration(
+        arr["next_index"], arr["prob"], arr["stage_cost"], arr["gamma"]
+    )
+    sol = solve(tiny_scenario, settings, verbose=False)
+    assert sol.converged
+    T, S = V_ex.shape
+    V = sol.value.reshape(T, S).astype(float)
+    np.testing.assert_allclose(V, V_ex, rtol=1e-5, atol=1e-5 * np.abs(V_ex).max())
+    pi = sol.policy.reshape(T, S)
+    diff = pi != pi_ex
+    # the same policy up to ties: where they differ, both actions are optimal under the exact Q
+    q_sol = np.take_along_axis(Q_ex, pi[..., None], axis=-1)[..., 0]
+    q_best = Q_ex.min(axis=-1)
+    np.testing.assert_allclose(q_sol[diff], q_best[diff], rtol=1e-5)
+    assert diff.mean() < 0.05
+
+
+def test_improvement_kernel_equals_table_backup(tiny_scenario):
+    """The separable (matmul + gather) backup equals min_u ℓ + γ Σ p V[next] from the tables."""
+    settings = SolverSettings(**TINY)
+    arr = mdp_arrays(tiny_scenario, settings)
+    mdp = arr["mdp"]
+    rng = np.random.default_rng(0)
+    V = rng.uniform(0, 100, size=mdp.grid.shape).astype(np.float32)
+    TV, pol, _ = Kernels(mdp).improve(jnp.asarray(V), jnp.full(mdp.grid.shape, -1, jnp.int32))
+    T, S = mdp.grid.period, mdp.grid.states_per_slice
+    Q = arr["stage_cost"] + mdp.gamma * np.sum(
+        arr["prob"] * V.reshape(-1)[arr["next_index"]], axis=-1
+    )
+    np.testing.assert_allclose(np.asarray(TV).reshape(T, S), Q.min(-1), rtol=2e-6)
+    q_at = np.take_along_axis(Q, np.asarray(pol).reshape(T, S, 1), axis=-1)[..., 0]
+    np.testing.assert_allclose(q_at, Q.min(-1), rtol=2e-6)
+
+
+def test_value_iteration_is_m_zero(tiny_scenario):
+    a = solve(
+        tiny_scenario,
+        SolverSettings(**{**TINY, "eval_sweeps": 0, "max_iter": 400, "tol": 1e-6}),
+        verbose=False,
+    )
+    b = solve(tiny_scenario, SolverSettings(**TINY), verbose=False)
+    assert all(h["eval_sweeps"] == 0 for h in a.history)
+    np.testing.assert_allclose(a.value, b.value, rtol=1e-4)
+
+
+def test_obstacle_nodes_get_the_prohibitive_cost():
+    from gpijax.scenario import Scenario
+
+    s = Scenario()
+    mdp = build_mdp(s, SolverSettings(res=(21, 21, 8), controls=(3, 3), obstacle_cost=1234.0))
+    ref = mdp.reference
+    # find a slice/node where r_t + e lies inside the obstacle at (-2, -2)
+    t = int(np.argmin(np.hypot(ref[:-1, 0] + 2, ref[:-1, 1] + 2)))
+    ix = int(np.argmin(np.abs(mdp.grid.ex - (-2 - ref[t, 0]))))
+    iy = int(np.argmin(np.abs(mdp.grid.ey - (-2 - ref[t, 1]))))
+    assert mdp.stage_state[t, ix, iy, 0] >= 1234.0
+    assert mdp.stage_state[0, 10, 10, 4] == 0.0  # on the reference (θ node 4 is 0): zero cost
+
+
+def test_memory_estimate_refuses_big_grids():
+    from gpijax.scenario import Scenario
+
+    mdp = build_mdp(Scenario(), SolverSettings(res=(41, 41, 80)))
+    assert estimate_memory(mdp) > 8 * 1024**3
+    with pytest.raises(GpijaxError, match="estimated peak memory .* exceeds"):
+        check_memory(mdp, max_memory_gib=1.0)

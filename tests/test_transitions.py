@@ -1,0 +1,94 @@
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gpijax.transitions import AxisSpec, axis_rows, dense_rows, gauss_hermite, product_rows
+
+axes = st.builds(
+    AxisSpec,
+    lo=st.just(-1.0),
+    h=st.sampled_from([0.1, 0.25, 0.5]),
+    n=st.integers(3, 25),
+    sigma=st.sampled_from([0.0, 0.004, 0.04, 0.2]),
+    periodic=st.booleans(),
+    model=st.sampled_from(["interp", "gaussian"]),
+    quadrature=st.sampled_from([1, 2, 3, 5]),
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(axes, st.lists(st.floats(-5, 5), min_size=1, max_size=8))
+def test_rows_are_probability_rows(ax, means):
+    idx, w = axis_rows(jnp.asarray(means, jnp.float32), ax)
+    idx, w = np.asarray(idx), np.asarray(w)
+    assert idx.shape == w.shape == (len(means), ax.width)
+    assert np.all(np.isfinite(w)) and np.all(w >= 0)
+    np.testing.assert_allclose(w.sum(-1), 1.0, atol=1e-5)
+    assert idx.min() >= 0 and idx.max() < ax.n
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(-0.85, 0.85), st.sampled_from([0.0, 0.01, 0.04]), st.sampled_from([2, 3, 5]))
+def test_interp_preserves_the_mean_inside_the_grid(m, sigma, q):
+    ax = AxisSpec(lo=-1.0, h=0.1, n=21, sigma=sigma, periodic=False, model="interp", quadrature=q)
+    idx, w = axis_rows(jnp.asarray([m]), ax)
+    nodes = -1.0 + 0.1 * np.asarray(idx[0])
+    assert float(np.sum(np.asarray(w[0]) * nodes)) == pytest.approx(m, abs=1e-5)
+
+
+def test_interp_variance_matches_noise_plus_interpolation():
+    """Quadrature + hat weights: variance = σ² + E[f(1-f)] h² (exact for GH-3 on a fine grid)."""
+    ax = AxisSpec(lo=-1.0, h=0.01, n=201, sigma=0.04, periodic=False, model="interp", quadrature=3)
+    idx, w = axis_rows(jnp.asarray([0.0]), ax)
+    nodes = -1.0 + 0.01 * np.asarray(idx[0], dtype=float)
+    var = float(np.sum(np.asarray(w[0]) * nodes**2))
+    assert var == pytest.approx(0.04**2, rel=0.05)
+
+
+def test_gaussian_stencil_by_hand():
+    ax = AxisSpec(lo=0.0, h=1.0, n=10, sigma=1.0, periodic=False, model="gaussian")
+    idx, w = axis_rows(jnp.asarray([4.0]), ax)
+    assert np.asarray(idx[0]).tolist() == [3, 4, 5]
+    e = math.exp(-0.5)
+    np.testing.assert_allclose(
+        np.asarray(w[0]), [e / (1 + 2 * e), 1 / (1 + 2 * e), e / (1 + 2 * e)], rtol=1e-6
+    )
+    # at the edge the stencil is shifted inside the grid
+    idx, _ = axis_rows(jnp.asarray([-3.0]), ax)
+    assert np.asarray(idx[0]).tolist() == [0, 1, 2]
+
+
+def test_periodic_axis_wraps():
+    ax = AxisSpec(lo=-math.pi, h=2 * math.pi / 8, n=8, sigma=0.0, periodic=True, model="interp")
+    # halfway between the last node (3π/4) and the first (-π ≡ π)
+    idx, w = axis_rows(jnp.asarray([7 * math.pi / 8]), ax)
+    assert sorted(np.asarray(idx[0]).tolist()) == [0, 7]
+    np.testing.assert_allclose(np.asarray(w[0]), [0.5, 0.5], atol=1e-6)
+
+
+def test_means_beyond_the_grid_are_clamped():
+    ax = AxisSpec(lo=-1.0, h=0.5, n=5, sigma=0.0, periodic=False, model="interp")
+    idx, w = axis_rows(jnp.asarray([7.0, -7.0]), ax)
+    d = np.asarray(dense_rows(idx, w, 5))
+    np.testing.assert_allclose(d, [[0, 0, 0, 0, 1], [1, 0, 0, 0, 0]], atol=1e-7)
+
+
+def test_product_rows_sum_to_one_and_index_in_c_order():
+    ix, wx = jnp.array([[1, 2]]), jnp.array([[0.25, 0.75]])
+    iy, wy = jnp.array([[0, 1]]), jnp.array([[0.5, 0.5]])
+    it, wt = jnp.array([[3, 0]]), jnp.array([[0.9, 0.1]])
+    idx, p = product_rows(ix, wx, iy, wy, it, wt, ny=4, nth=5)
+    assert float(jnp.sum(p)) == pytest.approx(1.0)
+    assert int(idx[0, 0]) == (1 * 4 + 0) * 5 + 3
+
+
+def test_gauss_hermite_moments():
+    x, w = gauss_hermite(3)
+    assert np.sum(w) == pytest.approx(1.0)
+    assert np.sum(w * x) == pytest.approx(0.0, abs=1e-12)
+    assert np.sum(w * x**2) == pytest.approx(1.0)
+    assert np.sum(w * x**4) == pytest.approx(3.0)
