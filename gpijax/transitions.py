@@ -62,12 +62,14 @@ class AxisSpec:
     def width(self) -> int:
         """Fixed row width K1: the most nodes one row can touch."""
         if self.model == "gaussian":
-            return min(3, self.n)
+            return 3 if self.periodic else min(3, self.n)
         if self.sigma == 0.0 or self.quadrature == 1:
             span = 0.0
         else:
             span = 2.0 * self.sigma * float(np.max(np.abs(gauss_hermite(self.quadrature)[0])))
-        return min(int(math.ceil(span / self.h - 1e-12)) + 2, self.n)
+        k = int(math.ceil(span / self.h - 1e-12)) + 2
+        # a periodic row may wrap onto the same node twice (weights add); a bounded one cannot
+        return k if self.periodic else min(k, self.n)
 
 
 def axis_rows(mean, ax: AxisSpec):
