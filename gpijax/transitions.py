@@ -72,45 +72,46 @@ class AxisSpec:
         return k if self.periodic else min(k, self.n)
 
 
-def axis_rows(mean, ax: AxisSpec):
+def axis_rows(mean, ax: AxisSpec, xp=jnp):
     """Row indices ``(..., K1)`` (int32) and weights ``(..., K1)`` for noise-free means ``mean``.
 
     Weights are non-negative and sum to 1. Non-periodic axes clamp the mean (and the quadrature
-    points) to ``[lo, lo + (n-1) h]``; periodic axes wrap the indices.
+    points) to ``[lo, lo + (n-1) h]``; periodic axes wrap the indices. ``xp`` is the array module
+    (``jax.numpy``, or ``numpy`` for reference implementations).
     """
     K = ax.width
     f = (mean - ax.lo) / ax.h
     if not ax.periodic:
-        f = jnp.clip(f, 0.0, ax.n - 1.0)
+        f = xp.clip(f, 0.0, ax.n - 1.0)
     if ax.model == "interp":
         if ax.sigma > 0.0 and ax.quadrature > 1:
             xi, wq = gauss_hermite(ax.quadrature)
         else:
             xi, wq = np.zeros(1), np.ones(1)
-        fq = f[..., None] + (ax.sigma / ax.h) * jnp.asarray(xi, dtype=f.dtype)
+        fq = f[..., None] + (ax.sigma / ax.h) * xp.asarray(xi, dtype=f.dtype)
         if not ax.periodic:
-            fq = jnp.clip(fq, 0.0, ax.n - 1.0)
-        j0 = jnp.floor(jnp.min(fq, axis=-1))
+            fq = xp.clip(fq, 0.0, ax.n - 1.0)
+        j0 = xp.floor(xp.min(fq, axis=-1))
         if not ax.periodic:
-            j0 = jnp.clip(j0, 0, ax.n - K)
-        j = j0[..., None] + jnp.arange(K, dtype=f.dtype)
-        hat = jnp.maximum(0.0, 1.0 - jnp.abs(fq[..., :, None] - j[..., None, :]))
-        w = jnp.einsum("q,...qk->...k", jnp.asarray(wq, dtype=f.dtype), hat)
+            j0 = xp.clip(j0, 0, ax.n - K)
+        j = j0[..., None] + xp.arange(K, dtype=f.dtype)
+        hat = xp.maximum(0.0, 1.0 - xp.abs(fq[..., :, None] - j[..., None, :]))
+        w = xp.einsum("q,...qk->...k", xp.asarray(wq, dtype=f.dtype), hat)
     else:
-        c = jnp.round(f)
+        c = xp.round(f)
         if not ax.periodic:
-            c = jnp.clip(c, (K - 1) // 2, ax.n - 1 - K // 2)
-        j = c[..., None] - (K - 1) // 2 + jnp.arange(K, dtype=f.dtype)
+            c = xp.clip(c, (K - 1) // 2, ax.n - 1 - K // 2)
+        j = c[..., None] - (K - 1) // 2 + xp.arange(K, dtype=f.dtype)
         d2 = (j - f[..., None]) ** 2
         if ax.sigma > 0.0:
             logw = -d2 * (ax.h**2 / (2.0 * ax.sigma**2))
-            w = jnp.exp(logw - jnp.max(logw, axis=-1, keepdims=True))
+            w = xp.exp(logw - xp.max(logw, axis=-1, keepdims=True))
         else:
-            w = (d2 == jnp.min(d2, axis=-1, keepdims=True)).astype(f.dtype)
-        w = w / jnp.sum(w, axis=-1, keepdims=True)
-    idx = j.astype(jnp.int32)
+            w = (d2 == xp.min(d2, axis=-1, keepdims=True)).astype(f.dtype)
+        w = w / xp.sum(w, axis=-1, keepdims=True)
+    idx = j.astype(xp.int32)
     if ax.periodic:
-        idx = jnp.mod(idx, ax.n)
+        idx = xp.mod(idx, ax.n)
     return idx, w
 
 

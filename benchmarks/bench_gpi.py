@@ -1,0 +1,244 @@
+"""GPI benchmarks: cold solve, sweep throughput (JAX vs NumPy), scaling, cache hit, tracking.
+
+    python -m benchmarks.bench_gpi [--quick] [--only solve,sweep,scaling,cache,tracking]
+
+Prints a table per section and writes ``benchmarks/results/gpi_<section>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+
+import numpy as np
+
+from benchmarks.common import gpijax_cmd, run_child, table, timeit, write_result
+
+SECTIONS = ("solve", "sweep", "scaling", "cache", "tracking")
+
+
+def bench_solve(quick: bool) -> dict:
+    """Cold ``gpijax solve --res 21x21x40`` in a fresh process with an empty cache."""
+    res = "11x11x20" if quick else "21x21x40"
+    runs = []
+    for _ in range(1 if quick else 3):
+        with tempfile.TemporaryDirectory() as cache:
+            r = run_child(
+                [*gpijax_cmd(), "solve", "--res", res, "--quiet"], env={"GPIJAX_CACHE": cache}
+            )
+            assert r["returncode"] == 0, r["stderr_tail"]
+            runs.append(r)
+    walls = [r["wall_s"] for r in runs]
+    row = {
+        "res": res,
+        "wall_s_median": float(np.median(walls)),
+        "wall_s_min": min(walls),
+        "wall_s_max": max(walls),
+        "peak_rss_gib": max(r["peak_rss_gib"] for r in runs),
+        "runs": len(runs),
+        "target_wall_s": 60,
+        "target_rss_gib": 3,
+    }
+    print(table([row], list(row)))
+    return {"solve": row}
+
+
+def bench_sweep(quick: bool) -> dict:
+    """One improvement sweep (pairs/s) and one evaluation sweep (states/s); NumPy in the same run."""
+    import jax
+    import jax.numpy as jnp
+
+    from benchmarks.numpy_sweep import numpy_backup_slices
+    from gpijax.mdp import build_mdp
+    from gpijax.scenario import Scenario
+    from gpijax.settings import SolverSettings
+    from gpijax.solver import Kernels
+
+    res = (11, 11, 20) if quick else (21, 21, 40)
+    mdp = build_mdp(Scenario(), SolverSettings(res=res))
+    g = mdp.grid
+    kern = Kernels(mdp)
+    rng = np.random.default_rng(0)
+    V = jnp.asarray(rng.uniform(0, 100, g.shape).astype(np.float32))
+    none = jnp.full(g.shape, -1, jnp.int32)
+    pairs = g.n_states * mdp.n_controls
+    imp = timeit(lambda: jax.block_until_ready(kern.improve(V, none)), repeat=3 if quick else 5)
+    _, pol, _ = kern.improve(V, none)
+    idx, prob, lpi = kern.flat_tables(pol)
+    tab = timeit(lambda: jax.block_until_ready(kern.flat_tables(pol)), repeat=3)
+    n_eval = 10
+    ev = timeit(
+        lambda: jax.block_until_ready(kern.evaluate(V, idx, prob, lpi, n_eval, jnp.float32(0))),
+        repeat=3,
+    )
+    # NumPy on a few slices (a whole sweep would take minutes); rate per pair is what compares
+    n_np = 2 if quick else 3
+    Vn = np.asarray(V)
+    npt = timeit(lambda: numpy_backup_slices(mdp, Vn, range(n_np)), repeat=1, warmup=0)
+    # both produce the same backup on those slices (sanity check of the comparison)
+    ref_v, _ = numpy_backup_slices(mdp, Vn, range(1))
+    jax_v = np.asarray(kern.improve(V, none)[0][0])
+    agree = float(np.max(np.abs(ref_v[0] - jax_v) / np.maximum(np.abs(ref_v[0]), 1)))
+    jax_rate = pairs / imp["median_s"]
+    np_rate = n_np * g.states_per_slice * mdp.n_controls / npt["median_s"]
+    row = {
+        "res": "x".join(map(str, res)),
+        "pairs": pairs,
+        "improve_s": imp["median_s"],
+        "improve_spread_s": [imp["min_s"], imp["max_s"]],
+        "jax_Mpairs_per_s": jax_rate / 1e6,
+        "tables_s": tab["median_s"],
+        "eval_sweep_s": ev["median_s"] / n_eval,
+        "eval_Mstates_per_s": g.n_states * n_eval / ev["median_s"] / 1e6,
+        "numpy_slices_timed": n_np,
+        "numpy_Mpairs_per_s": np_rate / 1e6,
+        "jax_over_numpy": jax_rate / np_rate,
+        "max_rel_diff_jax_numpy": agree,
+        "K": mdp.K,
+    }
+    print(
+        table(
+            [row],
+            [
+                "res",
+                "improve_s",
+                "jax_Mpairs_per_s",
+                "eval_sweep_s",
+                "eval_Mstates_per_s",
+                "numpy_Mpairs_per_s",
+                "jax_over_numpy",
+                "max_rel_diff_jax_numpy",
+            ],
+        )
+    )
+    return {"sweep": row}
+
+
+def bench_scaling(quick: bool) -> dict:
+    sizes = ["11x11x20", "21x21x40"] if quick else ["11x11x20", "21x21x40", "31x31x60", "41x41x80"]
+    rows = []
+    for res in sizes:
+        with tempfile.TemporaryDirectory() as cache:
+            r = run_child(
+                [*gpijax_cmd(), "solve", "--res", res, "--quiet"], env={"GPIJAX_CACHE": cache}
+            )
+        refused = r["returncode"] == 2 and "estimated peak memory" in r["stderr_tail"]
+        rows.append(
+            {
+                "res": res,
+                "status": "refused by memory estimate"
+                if refused
+                else ("ok" if r["returncode"] == 0 else "failed"),
+                "wall_s": r["wall_s"],
+                "peak_rss_gib": r["peak_rss_gib"] if r["returncode"] == 0 else None,
+                "message": r["stderr_tail"].strip().splitlines()[-1] if r["returncode"] else "",
+            }
+        )
+    print(table(rows, ["res", "status", "wall_s", "peak_rss_gib", "message"]))
+    return {"scaling": rows}
+
+
+def bench_cache(quick: bool) -> dict:
+    res = "11x11x20" if quick else "21x21x40"
+    with tempfile.TemporaryDirectory() as cache:
+        env = {"GPIJAX_CACHE": cache}
+        cold = run_child([*gpijax_cmd(), "solve", "--res", res, "--quiet"], env=env)
+        hits = [run_child([*gpijax_cmd(), "solve", "--res", res], env=env) for _ in range(5)]
+    assert all("cache hit" in h["stderr_tail"] for h in hits)
+    row = {
+        "res": res,
+        "cold_s": cold["wall_s"],
+        "hit_s_median": float(np.median([h["wall_s"] for h in hits])),
+        "hit_s_max": max(h["wall_s"] for h in hits),
+        "target_s": 2,
+    }
+    print(table([row], list(row)))
+    return {"cache": row}
+
+
+def bench_tracking(quick: bool) -> dict:
+    """20 seeds for each transition model x cost preset x lookup mode."""
+    from gpijax.cache import solve_cached
+    from gpijax.lookup import MODES, LookupController
+    from gpijax.scenario import Scenario
+    from gpijax.settings import SolverSettings
+    from gpijax.simulate import run_seeds
+
+    res = (11, 11, 20) if quick else (21, 21, 40)
+    seeds = range(5 if quick else 20)
+    rows = []
+    combos = (
+        [("interp", "tuned")]
+        if quick
+        else [(m, p) for m in ("interp", "gaussian") for p in ("tuned", "seed")]
+    )
+    for model, preset in combos:
+        s = Scenario().with_preset(preset)
+        settings = SolverSettings(res=res, transition=model)
+        tab, _ = solve_cached(s, settings)
+        hist = json.loads(tab.attrs["history_json"])
+        for mode in MODES:
+            r = run_seeds(s, LookupController(tab, mode), seeds)
+            sm = r["summary"]
+            rows.append(
+                {
+                    "res": "x".join(map(str, res)),
+                    "transition": model,
+                    "preset": preset,
+                    "lookup": mode,
+                    "seeds": len(seeds),
+                    "tracking_error": sm["tracking_error"]["mean"],
+                    "tracking_ci95": sm["tracking_error"]["ci95"],
+                    "position_error": sm["position_error"]["mean"],
+                    "heading_error": sm["heading_error"]["mean"],
+                    "starter_error": sm["starter_error"]["mean"],
+                    "collision_steps": sm["collision_steps"]["mean"],
+                    "max_collision_steps": max(x["collision_steps"] for x in r["runs"]),
+                    "min_clearance": min(x["min_clearance"] for x in r["runs"]),
+                    "step_ms_median": float(np.median([x["step_ms_mean"] for x in r["runs"]])),
+                    "solve_s": json.loads(tab.attrs["timings_json"]).get("total"),
+                    "improvements": len(hist),
+                }
+            )
+    print(
+        table(
+            rows,
+            [
+                "transition",
+                "preset",
+                "lookup",
+                "tracking_error",
+                "tracking_ci95",
+                "position_error",
+                "starter_error",
+                "collision_steps",
+                "max_collision_steps",
+                "min_clearance",
+                "solve_s",
+            ],
+        )
+    )
+    return {"tracking": rows}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", default=",".join(SECTIONS))
+    args = ap.parse_args(argv)
+    for name in args.only.split(","):
+        if name not in SECTIONS:
+            ap.error(f"unknown section {name!r}")
+        print(f"\n## gpi {name}{' (quick)' if args.quick else ''}")
+        payload = globals()[f"bench_{name}"](args.quick)
+        path = write_result(
+            f"gpi_{name}{'_quick' if args.quick else ''}", {"quick": args.quick, **payload}
+        )
+        print(f"-> {os.path.relpath(path)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,104 @@
+"""Shared helpers of the benchmarks: machine record, repeated timing, JSON + table output."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def machine() -> dict:
+    """CPU model, core count, library versions, JAX backend and device, date."""
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    info = {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
+    for mod in ("numpy", "jax", "casadi", "h5py"):
+        try:
+            info[mod] = __import__(mod).__version__
+        except Exception:  # noqa: BLE001 - a missing optional library is recorded, not fatal
+            info[mod] = None
+    try:
+        import jax
+
+        info["jax_backend"] = jax.default_backend()
+        info["jax_device"] = str(jax.devices()[0])
+    except Exception:  # noqa: BLE001
+        pass
+    return info
+
+
+def timeit(fn, repeat: int = 5, warmup: int = 1) -> dict:
+    """Median and spread (min, max) of ``repeat`` timed calls after ``warmup`` untimed ones."""
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts), "runs": repeat}
+
+
+def run_child(args: list[str], env: dict | None = None, timeout: float = 1800) -> dict:
+    """Run a command, returning wall time, exit code, peak RSS of the child and its output tail."""
+    t0 = time.perf_counter()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    proc = subprocess.run(
+        args, capture_output=True, text=True, env={**os.environ, **(env or {})}, timeout=timeout
+    )
+    wall = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return {
+        "wall_s": wall,
+        "returncode": proc.returncode,
+        # ru_maxrss is the max over all children so far: valid when this child is the largest
+        "peak_rss_gib": max(peak, before) / 1024**2,
+        "stdout_tail": proc.stdout[-2000:],
+        "stderr_tail": proc.stderr[-2000:],
+    }
+
+
+def write_result(name: str, payload: dict) -> Path:
+    from gpijax.fileio import atomic_write_text
+
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f"{name}.json"
+    atomic_write_text(path, json.dumps({"machine": machine(), **payload}, indent=2, default=float))
+    return path
+
+
+def table(rows: list[dict], cols: list[str]) -> str:
+    """A Markdown table of ``rows`` restricted to ``cols`` (numbers to 4 significant digits)."""
+
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+
+    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    out += ["| " + " | ".join(fmt(r.get(c, "")) for c in cols) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def gpijax_cmd() -> list[str]:
+    return [sys.executable, "-m", "gpijax.cli"]
