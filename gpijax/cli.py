@@ -119,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_gpi_args(sim)
     sim.add_argument("--horizon", type=int, default=None, help="CEC: horizon N")
-    sim.add_argument("--solver", default="ipopt", help="CEC: NLP solver (ipopt, sqpmethod, fatrop)")
+    sim.add_argument("--solver", default="ipopt", help="CEC: NLP solver (ipopt, sqpmethod)")
     sim.add_argument(
         "--terminal",
         choices=("none", "quadratic", "gpi"),
@@ -169,9 +169,10 @@ def _print_table(name: str, result: dict) -> None:
     for key in SCORE_NAMES:
         s = result["summary"][key]
         print(f"  {key:<16}{s['mean']:>12.3f}{s['ci95']:>10.3f}")
-    if "solver_failures" in result["summary"]:
-        s = result["summary"]["solver_failures"]
-        print(f"  {'solver_failures':<16}{s['mean']:>12.3f}{s['ci95']:>10.3f}")
+    for key in ("solver_failures", "solver_iter_mean"):
+        if key in result["summary"]:
+            s = result["summary"][key]
+            print(f"  {key:<16}{s['mean']:>12.3f}{s['ci95']:>10.3f}")
 
 
 def make_controller(args, scenario):
@@ -212,12 +213,6 @@ def cmd_simulate(args) -> int:
     scenario = _scenario(args)
     ctrl = make_controller(args, scenario)
     result = run_seeds(scenario, ctrl, range(args.seeds))
-    if hasattr(ctrl, "failures_by_seed"):
-        for run, f in zip(result["runs"], ctrl.failures_by_seed, strict=False):
-            run["solver_failures"] = f
-        from .scores import summarize
-
-        result["summary"] = summarize(result["runs"])
     _print_table(args.controller, result)
     if args.json:
         doc = {"controller": args.controller, "scenario": dumps_toml(scenario), **result}

@@ -84,6 +84,8 @@ def simulate(
         u[k] = np.clip(np.asarray(uk, dtype=float), lo, hi)
         x[k + 1] = unicycle_step(x[k], u[k], rb.dt, noise=w[k])
     scores = score_episode(x, ref, scenario.world, ms)
+    if hasattr(controller, "episode_stats"):  # e.g. solver failures of an optimising controller
+        scores.update(controller.episode_stats())
     return EpisodeResult(x, ref, u, ms, np.arange(K + 1) * rb.dt, scores, seed)
 
 
