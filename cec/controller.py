@@ -28,7 +28,8 @@ from .settings import CECSettings
 class CECController:
     """Receding-horizon CEC on the error dynamics (see :mod:`cec.nlp`)."""
 
-    def __init__(self, scenario: Scenario, settings: CECSettings = CECSettings(), policy_file=None):
+    def __init__(self, scenario: Scenario, settings: CECSettings | None = None, policy_file=None):
+        settings = CECSettings() if settings is None else settings
         self.scenario, self.settings = scenario, settings
         self.name = f"cec-{settings.solver}-N{settings.horizon}"
         value_fn = None
