@@ -1,10 +1,16 @@
-"""``make demo``: the main job. Simulates the controllers on the reference scenario and writes
-a comparison table (``out/comparison.json``), an overlay plot and an animation to ``out/``."""
+"""``make demo``: the main job, end to end on the reference scenario.
+
+1. solve the GPI policy at 21x21x40 (or load it from the cache),
+2. simulate GPI, CEC and the baseline over the same seeds (same noise for each controller),
+3. print one comparison table and write to ``out/``: ``comparison.json``, ``comparison.md``,
+   an overlay plot ``comparison.png`` (seed 0) and an animation per controller.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -12,29 +18,69 @@ from .controllers import SimpleController
 from .fileio import atomic_write_text
 from .plots import animate_episode, plot_episodes
 from .scenario import Scenario
+from .scores import SCORE_NAMES
+from .settings import SolverSettings
 from .simulate import run_seeds, simulate
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out")
-    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--seeds", type=int, default=int(os.environ.get("GPIJAX_DEMO_SEEDS", 20)))
+    ap.add_argument("--res", default=os.environ.get("GPIJAX_DEMO_RES", "21x21x40"))
+    ap.add_argument("--no-cec", action="store_true", help="skip the CEC controller")
     args = ap.parse_args(argv)
     out = Path(args.out)
     scenario = Scenario()
-    controllers = {"simple": SimpleController(scenario)}
-    table, episodes = {}, {}
+
+    from .cache import solve_cached
+    from .lookup import LookupController
+
+    settings = SolverSettings.from_strings(res=args.res, controls=SolverSettings().controls_str)
+    t0 = time.perf_counter()
+    table, path = solve_cached(scenario, settings, verbose=True)
+    offline = time.perf_counter() - t0
+    print(f"GPI policy {path} ready in {offline:.1f} s")
+
+    controllers = {"gpi": LookupController(table, "nearest")}
+    if not args.no_cec:
+        from cec import CECController, CECSettings
+
+        controllers["cec"] = CECController(scenario, CECSettings(horizon=10))
+    controllers["simple"] = SimpleController(scenario)
+
+    summary, episodes = {}, {}
     for name, ctrl in controllers.items():
-        t0 = time.perf_counter()
+        t1 = time.perf_counter()
         res = run_seeds(scenario, ctrl, range(args.seeds))
-        table[name] = res["summary"]
+        summary[name] = res["summary"]
+        summary[name]["max_collision_steps"] = max(r["collision_steps"] for r in res["runs"])
         episodes[name] = simulate(scenario, ctrl, seed=0)
-        print(
-            f"{name:<10} tracking {res['summary']['tracking_error']['mean']:8.1f} "
-            f"± {res['summary']['tracking_error']['ci95']:.1f}   collisions/run "
-            f"{res['summary']['collision_steps']['mean']:.2f}   ({time.perf_counter() - t0:.1f} s)"
-        )
-    atomic_write_text(out / "comparison.json", json.dumps(table, indent=2))
+        print(f"  simulated {name:<7} over {args.seeds} seeds in {time.perf_counter() - t1:.1f} s")
+
+    cols = (
+        "tracking_error",
+        "position_error",
+        "heading_error",
+        "starter_error",
+        "collision_steps",
+        "step_ms_mean",
+    )
+    lines = [
+        f"Reference scenario, {args.seeds} seeds (mean ± 95 % CI); GPI {args.res}, CEC N=10 IPOPT",
+        "",
+        "| controller | " + " | ".join(cols) + " | max collisions/run |",
+        "|---|" + "---|" * (len(cols) + 1),
+    ]
+    for name, sm in summary.items():
+        cells = [f"{sm[c]['mean']:.2f} ± {sm[c]['ci95']:.2f}" for c in cols]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {sm['max_collision_steps']} |")
+    text = "\n".join(lines)
+    print("\n" + text + "\n")
+    atomic_write_text(out / "comparison.md", text + "\n")
+    atomic_write_text(
+        out / "comparison.json", json.dumps({"scores": list(SCORE_NAMES), **summary}, indent=2)
+    )
     print(f"wrote {plot_episodes(episodes, scenario, out / 'comparison.png')}")
     for name, ep in episodes.items():
         print(f"wrote {animate_episode(ep, scenario, out / f'{name}.gif')}")
