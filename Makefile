@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-dev
+BSTAMP := $(VENV)/.installed-bench
 
 .PHONY: demo test lint format bench bench-quick clean
 
@@ -11,6 +12,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
+
+$(BSTAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
+	touch $(BSTAMP)
 
 demo: $(STAMP)
 	$(BIN)/python -m gpijax.demo --out out
@@ -26,10 +31,10 @@ format: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest
 
-bench: $(STAMP)
+bench: $(BSTAMP)
 	$(BIN)/python -m benchmarks.run --full
 
-bench-quick: $(STAMP)
+bench-quick: $(BSTAMP)
 	$(BIN)/python -m benchmarks.run --quick
 
 clean:

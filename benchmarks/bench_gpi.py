@@ -11,6 +11,7 @@ import argparse
 import json
 import os
 import tempfile
+from pathlib import Path
 
 import numpy as np
 
@@ -117,17 +118,38 @@ def bench_sweep(quick: bool) -> dict:
 
 
 def bench_scaling(quick: bool) -> dict:
-    sizes = ["11x11x20", "21x21x40"] if quick else ["11x11x20", "21x21x40", "31x31x60", "41x41x80"]
+    """Cold solve time and peak memory by resolution, then 20-seed tracking with each policy.
+
+    Grid resolutions 11x11x20 .. 41x41x80 (11x21 controls) and control resolutions at 21x21x40:
+    the design report's resolution trade-off.
+    """
+    from gpijax.cache import cache_path
+    from gpijax.lookup import LookupController, load_policy
+    from gpijax.scenario import Scenario
+    from gpijax.settings import SolverSettings
+    from gpijax.simulate import run_seeds
+
+    cases = [("11x11x20", "11x21"), ("21x21x40", "11x21")]
+    if not quick:
+        cases += [
+            ("31x31x60", "11x21"),
+            ("41x41x80", "11x21"),
+            ("21x21x40", "5x11"),
+            ("21x21x40", "7x15"),
+        ]
+    seeds = range(5 if quick else 20)
+    s = Scenario()
     rows = []
-    for res in sizes:
-        with tempfile.TemporaryDirectory() as cache:
+    with tempfile.TemporaryDirectory() as cache:
+        for res, ctl in cases:
             r = run_child(
-                [*gpijax_cmd(), "solve", "--res", res, "--quiet"], env={"GPIJAX_CACHE": cache}
+                [*gpijax_cmd(), "solve", "--res", res, "--controls", ctl, "--quiet"],
+                env={"GPIJAX_CACHE": cache},
             )
-        refused = r["returncode"] == 2 and "estimated peak memory" in r["stderr_tail"]
-        rows.append(
-            {
+            refused = r["returncode"] == 2 and "estimated peak memory" in r["stderr_tail"]
+            row = {
                 "res": res,
+                "controls": ctl,
                 "status": "refused by memory estimate"
                 if refused
                 else ("ok" if r["returncode"] == 0 else "failed"),
@@ -135,8 +157,33 @@ def bench_scaling(quick: bool) -> dict:
                 "peak_rss_gib": r["peak_rss_gib"] if r["returncode"] == 0 else None,
                 "message": r["stderr_tail"].strip().splitlines()[-1] if r["returncode"] else "",
             }
+            if r["returncode"] == 0:
+                settings = SolverSettings.from_strings(res=res, controls=ctl)
+                tab = load_policy(Path(cache) / cache_path(s, settings).name, scenario=s)
+                sm = run_seeds(s, LookupController(tab, "nearest"), seeds)
+                row.update(
+                    tracking_error=sm["summary"]["tracking_error"]["mean"],
+                    tracking_ci95=sm["summary"]["tracking_error"]["ci95"],
+                    collision_steps=sm["summary"]["collision_steps"]["mean"],
+                    max_collision_steps=max(x["collision_steps"] for x in sm["runs"]),
+                    seeds=len(seeds),
+                )
+            rows.append(row)
+            print(table([row], list(row)))
+    print(
+        table(
+            rows,
+            [
+                "res",
+                "controls",
+                "status",
+                "wall_s",
+                "peak_rss_gib",
+                "tracking_error",
+                "collision_steps",
+            ],
         )
-    print(table(rows, ["res", "status", "wall_s", "peak_rss_gib", "message"]))
+    )
     return {"scaling": rows}
 
 

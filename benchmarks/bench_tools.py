@@ -1,0 +1,214 @@
+"""Benchmarks against the tools a user would otherwise reach for, and controller latency.
+
+    python -m benchmarks.bench_tools [--quick] [--only floor,mdptools,latency]
+
+- ``floor``: the improvement sweep in plain NumPy, in JAX and as a compiled Numba loop, one run.
+- ``mdptools``: QuantEcon's ``DiscreteDP`` (sparse, policy iteration) on the exported MDP.
+- ``latency``: lookup controller vs CEC per step, and the lookup controller's import time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+import tracemalloc
+
+import numpy as np
+
+from benchmarks.common import table, timeit, write_result
+
+SECTIONS = ("floor", "mdptools", "latency")
+
+
+def bench_floor(quick: bool) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from benchmarks.numba_sweep import numba_sweep, rows
+    from benchmarks.numpy_sweep import numpy_backup_slices
+    from gpijax.mdp import build_mdp
+    from gpijax.scenario import Scenario
+    from gpijax.settings import SolverSettings
+    from gpijax.solver import Kernels
+
+    res = (11, 11, 20) if quick else (21, 21, 40)
+    mdp = build_mdp(Scenario(), SolverSettings(res=res))
+    g = mdp.grid
+    V = np.random.default_rng(0).uniform(0, 100, g.shape).astype(np.float32)
+    pairs = g.n_states * mdp.n_controls
+    kern = Kernels(mdp)
+    Vj, none = jnp.asarray(V), jnp.full(g.shape, -1, jnp.int32)
+    t_jax = timeit(lambda: jax.block_until_ready(kern.improve(Vj, none)), repeat=3 if quick else 5)
+    pre = rows(mdp)
+    t_rows = timeit(lambda: rows(mdp), repeat=3)
+    t_numba = timeit(lambda: numba_sweep(mdp, V, pre), repeat=3 if quick else 5)
+    n_np = 2
+    t_np = timeit(lambda: numpy_backup_slices(mdp, V, range(n_np)), repeat=1, warmup=0)
+    vj = np.asarray(kern.improve(Vj, none)[0])
+    vn, _ = numba_sweep(mdp, V, pre)
+    rate = {
+        "jax": pairs / t_jax["median_s"],
+        "numba": pairs / (t_numba["median_s"] + t_rows["median_s"]),
+        "numpy": n_np * g.states_per_slice * mdp.n_controls / t_np["median_s"],
+    }
+    row = {
+        "res": "x".join(map(str, res)),
+        "pairs": pairs,
+        "jax_s": t_jax["median_s"],
+        "numba_s": t_numba["median_s"],
+        "numba_rows_s": t_rows["median_s"],
+        "numpy_s_extrapolated": pairs / rate["numpy"],
+        "jax_Mpairs_s": rate["jax"] / 1e6,
+        "numba_Mpairs_s": rate["numba"] / 1e6,
+        "numpy_Mpairs_s": rate["numpy"] / 1e6,
+        "jax_time_over_numba": rate["numba"] / rate["jax"],
+        "numpy_time_over_jax": rate["jax"] / rate["numpy"],
+        "max_rel_diff_jax_numba": float(np.max(np.abs(vj - vn) / np.maximum(np.abs(vn), 1))),
+        "numba_threads": __import__("numba").get_num_threads(),
+    }
+    print(
+        table(
+            [row],
+            [
+                "res",
+                "jax_s",
+                "numba_s",
+                "numba_rows_s",
+                "numpy_s_extrapolated",
+                "jax_time_over_numba",
+                "numpy_time_over_jax",
+                "max_rel_diff_jax_numba",
+            ],
+        )
+    )
+    return {"floor": row}
+
+
+def bench_mdptools(quick: bool) -> dict:
+    import quantecon as qe
+    import scipy.sparse as sp
+
+    from gpijax.mdp_export import mdp_arrays
+    from gpijax.scenario import Scenario
+    from gpijax.settings import SolverSettings
+    from gpijax.solver import solve
+
+    sizes = (
+        [((5, 5, 8), (3, 3))]
+        if quick
+        else [((5, 5, 8), (3, 3)), ((7, 7, 8), (3, 5)), ((9, 9, 12), (5, 7))]
+    )
+    s = Scenario()
+    rows_out = []
+    for res, ctl in sizes:
+        settings = SolverSettings(res=res, controls=ctl, tol=1e-6)
+        arr = mdp_arrays(s, settings)
+        T, S, U, K = arr["next_index"].shape
+        N, L = T * S, T * S * U
+        t0 = time.perf_counter()
+        sol = solve(s, settings, verbose=False)
+        t_gpi = time.perf_counter() - t0
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        Q = sp.csr_matrix(
+            (arr["prob"].reshape(-1), arr["next_index"].reshape(-1), np.arange(0, L * K + 1, K)),
+            shape=(L, N),
+        )
+        s_idx = np.repeat(np.arange(N), U)
+        a_idx = np.tile(np.arange(U), N)
+        ddp = qe.markov.DiscreteDP(-arr["stage_cost"].reshape(-1), Q, arr["gamma"], s_idx, a_idx)
+        res_qe = ddp.solve(method="policy_iteration")
+        t_qe = time.perf_counter() - t0
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        v_qe = -res_qe.v
+        v_g = sol.value.reshape(-1).astype(float)
+        rows_out.append(
+            {
+                "res": "x".join(map(str, res)),
+                "controls": "x".join(map(str, ctl)),
+                "states": N,
+                "pairs": L,
+                "K": K,
+                "gpijax_s": t_gpi,
+                "quantecon_s": t_qe,
+                "quantecon_peak_mib": peak / 2**20,
+                "quantecon_iterations": int(res_qe.num_iter),
+                "max_rel_value_diff": float(
+                    np.max(np.abs(v_qe - v_g) / np.maximum(np.abs(v_qe), 1))
+                ),
+                "policy_agreement": float(np.mean(res_qe.sigma == sol.policy.reshape(-1))),
+            }
+        )
+    # what the matrices would need at 21x21x40 (T=100, 11x21 controls, K=48 for interp)
+    N, L, K = 1_764_000, 1_764_000 * 231, 48
+    need = {
+        "sparse_csr_gib": (L * K * (8 + 4) + (L + 1) * 8) / 2**30,
+        "dense_gib": L * N * 8 / 2**30,
+    }
+    print(table(rows_out, list(rows_out[0])))
+    print(
+        f"at 21x21x40: sparse CSR transition matrix {need['sparse_csr_gib']:.0f} GiB, dense {need['dense_gib']:.3g} GiB"
+    )
+    return {"mdptools": rows_out, "matrix_memory_at_21x21x40": need}
+
+
+def bench_latency(quick: bool) -> dict:
+    from cec import CECController, CECSettings
+    from gpijax.cache import solve_cached
+    from gpijax.lookup import LookupController
+    from gpijax.scenario import Scenario
+    from gpijax.settings import SolverSettings
+    from gpijax.simulate import simulate
+
+    s = Scenario()
+    tab, _ = solve_cached(s, SolverSettings(res=(11, 11, 20) if quick else (21, 21, 40)))
+    rows_out = []
+    ctrls = {
+        f"lookup-{m}": LookupController(tab, m) for m in ("nearest", "multilinear", "lookahead")
+    }
+    ctrls["cec-ipopt-N10"] = CECController(s, CECSettings(horizon=10))
+    for name, c in ctrls.items():
+        simulate(s, c, seed=99, steps=5)
+        ms = np.concatenate([simulate(s, c, seed=k).step_ms for k in range(1 if quick else 3)])
+        rows_out.append(
+            {
+                "controller": name,
+                "steps": len(ms),
+                "step_ms_median": float(np.median(ms)),
+                "step_ms_p95": float(np.percentile(ms, 95)),
+            }
+        )
+    code = "import time; t=time.perf_counter(); import gpijax.lookup; print(time.perf_counter()-t)"
+    imports = [
+        float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout)
+        for _ in range(5)
+    ]
+    row = {"lookup_import_s_median": float(np.median(imports)), "runs": 5}
+    print(table(rows_out, list(rows_out[0])))
+    print(table([row], list(row)))
+    return {"latency": rows_out, "import": row}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", default=",".join(SECTIONS))
+    args = ap.parse_args(argv)
+    for name in args.only.split(","):
+        if name not in SECTIONS:
+            ap.error(f"unknown section {name!r}")
+        print(f"\n## tools {name}{' (quick)' if args.quick else ''}")
+        payload = globals()[f"bench_{name}"](args.quick)
+        path = write_result(
+            f"tools_{name}{'_quick' if args.quick else ''}", {"quick": args.quick, **payload}
+        )
+        print(f"-> {os.path.relpath(path)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,305 @@
+"""Build ``benchmarks/RESULTS.md`` (tables and plots) from ``benchmarks/results/*.json``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from benchmarks.common import RESULTS, table
+
+REPORT = Path(__file__).resolve().parent / "RESULTS.md"
+
+
+def _load(name: str) -> tuple[dict | None, bool]:
+    """The full result if present, else the quick one; and whether it was quick."""
+    for suffix, quick in (("", False), ("_quick", True)):
+        p = RESULTS / f"{name}{suffix}.json"
+        if p.exists():
+            return json.loads(p.read_text()), quick
+    return None, False
+
+
+def _tag(quick: bool) -> str:
+    return " *(quick run: reduced sizes/seeds)*" if quick else ""
+
+
+def _pareto_plot(scaling: list[dict], cec_rows: list[dict] | None, path: Path) -> Path | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in scaling if r.get("status") == "ok" and "tracking_error" in r]
+    if not ok:
+        return None
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for r in ok:
+        ax.errorbar(
+            r["wall_s"], r["tracking_error"], yerr=r.get("tracking_ci95", 0), fmt="o", color="C0"
+        )
+        ax.annotate(
+            f"{r['res']}\n{r['controls']}",
+            (r["wall_s"], r["tracking_error"]),
+            fontsize=7,
+            xytext=(4, 4),
+            textcoords="offset points",
+        )
+    pts = sorted((r["wall_s"], r["tracking_error"]) for r in ok)
+    front, best = [], float("inf")
+    for x, y in pts:
+        if y < best:
+            front.append((x, y))
+            best = y
+    ax.step(
+        [p[0] for p in front],
+        [p[1] for p in front],
+        where="post",
+        color="C0",
+        alpha=0.5,
+        label="GPI Pareto front",
+    )
+    if cec_rows:
+        c = min(
+            cec_rows, key=lambda r: r["tracking_error"] if r["max_collision_steps"] == 0 else 1e9
+        )
+        ax.axhline(
+            c["tracking_error"],
+            color="C1",
+            ls="--",
+            label=f"CEC N={c['horizon']} ({c['preset']}): {c['step_ms_median']:.1f} ms per step online",
+        )
+    ax.set_xscale("log")
+    ax.set_xlabel("GPI offline solve time [s] (cold, 2 cores)")
+    ax.set_ylabel("tracking_error (20 seeds, mean)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_report() -> Path:
+    out = ["# Benchmark results", ""]
+    first = None
+    sections = []
+
+    base, q = _load("baseline")
+    solve, qs = _load("gpi_solve")
+    sweep, qw = _load("gpi_sweep")
+    cache, qc = _load("gpi_cache")
+    scaling, qsc = _load("gpi_scaling")
+    gtrack, qgt = _load("gpi_tracking")
+    ctime, qct = _load("cec_timing")
+    ctrack, qctr = _load("cec_tracking")
+    floor, qf = _load("tools_floor")
+    tools, qt = _load("tools_mdptools")
+    lat, ql = _load("tools_latency")
+    for doc in (solve, sweep, base, gtrack, ctrack):
+        if doc and first is None:
+            first = doc["machine"]
+    if first:
+        out += [
+            f"Machine: {first.get('cpu')}, {first.get('cores')} cores; JAX {first.get('jax')} "
+            f"({first.get('jax_backend')}, {first.get('jax_device')}), CasADi {first.get('casadi')}, "
+            f"NumPy {first.get('numpy')}; run {first.get('date')}.",
+            "",
+            "Timings are medians of several runs after a warm-up (spread in the JSON files); tracking figures are"
+            " means over seeds 0..19 with 95 % confidence half-widths. Every controller meets the same noise for the"
+            " same seed.",
+            "",
+        ]
+
+    # controllers side by side
+    rows = []
+    if base:
+        b = base["baseline"]
+        rows.append(
+            {
+                "controller": "baseline P",
+                "tracking_error": f"{b['tracking_error']:.1f} ± {b['tracking_ci95']:.1f}",
+                "position_error": b["position_error"],
+                "heading_error": b["heading_error"],
+                "starter_error": b["starter_error"],
+                "collision_steps": b["collision_steps"],
+                "max_collisions": b["max_collision_steps"],
+                "min_clearance": b["min_clearance"],
+                "step_ms": b["step_ms_mean"],
+                "offline": "-",
+            }
+        )
+    if gtrack:
+        for r in gtrack["tracking"]:
+            rows.append(
+                {
+                    "controller": f"GPI {r['res']} {r['transition']} {r['preset']} ({r['lookup']})",
+                    "tracking_error": f"{r['tracking_error']:.1f} ± {r['tracking_ci95']:.1f}",
+                    "position_error": r["position_error"],
+                    "heading_error": r["heading_error"],
+                    "starter_error": r["starter_error"],
+                    "collision_steps": r["collision_steps"],
+                    "max_collisions": r["max_collision_steps"],
+                    "min_clearance": r["min_clearance"],
+                    "step_ms": r["step_ms_median"],
+                    "offline": f"{r['solve_s']:.0f} s",
+                }
+            )
+    if ctrack:
+        for r in ctrack["tracking"]:
+            name = f"CEC N={r['horizon']} {r['preset']} terminal={r['terminal']} margin={r['margin']} {r['shooting']}"
+            rows.append(
+                {
+                    "controller": name,
+                    "tracking_error": f"{r['tracking_error']:.1f} ± {r['tracking_ci95']:.1f}",
+                    "position_error": r["position_error"],
+                    "heading_error": r["heading_error"],
+                    "starter_error": r["starter_error"],
+                    "collision_steps": r["collision_steps"],
+                    "max_collisions": r["max_collision_steps"],
+                    "min_clearance": r["min_clearance"],
+                    "step_ms": f"{r['step_ms_median']:.2f} / p95 {r['step_ms_p95']:.2f}",
+                    "offline": "-",
+                }
+            )
+    if rows:
+        sections.append(
+            (
+                "Controllers side by side (reference scenario)" + _tag(qgt or qctr or q),
+                table(
+                    rows,
+                    [
+                        "controller",
+                        "tracking_error",
+                        "position_error",
+                        "heading_error",
+                        "starter_error",
+                        "collision_steps",
+                        "max_collisions",
+                        "min_clearance",
+                        "step_ms",
+                        "offline",
+                    ],
+                ),
+            )
+        )
+    if solve:
+        r = solve["solve"]
+        sections.append(
+            (
+                "GPI cold solve" + _tag(qs),
+                table(
+                    [r],
+                    [
+                        "res",
+                        "wall_s_median",
+                        "wall_s_min",
+                        "wall_s_max",
+                        "peak_rss_gib",
+                        "runs",
+                        "target_wall_s",
+                        "target_rss_gib",
+                    ],
+                ),
+            )
+        )
+    if sweep:
+        r = sweep["sweep"]
+        sections.append(
+            (
+                "One sweep: JAX vs plain NumPy (same discretization)" + _tag(qw),
+                table(
+                    [r],
+                    [
+                        "res",
+                        "improve_s",
+                        "jax_Mpairs_per_s",
+                        "tables_s",
+                        "eval_sweep_s",
+                        "eval_Mstates_per_s",
+                        "numpy_Mpairs_per_s",
+                        "jax_over_numpy",
+                        "max_rel_diff_jax_numpy",
+                    ],
+                ),
+            )
+        )
+    if floor:
+        r = floor["floor"]
+        sections.append(
+            (
+                "The CPU floor: NumPy, JAX and a compiled Numba loop, one run" + _tag(qf),
+                table(
+                    [r],
+                    [
+                        "res",
+                        "jax_s",
+                        "numba_s",
+                        "numba_rows_s",
+                        "numpy_s_extrapolated",
+                        "jax_time_over_numba",
+                        "numpy_time_over_jax",
+                        "max_rel_diff_jax_numba",
+                        "numba_threads",
+                    ],
+                ),
+            )
+        )
+    if cache:
+        sections.append(("Cache" + _tag(qc), table([cache["cache"]], list(cache["cache"]))))
+    if scaling:
+        sections.append(
+            (
+                "Resolution trade-off: solve time, memory, tracking" + _tag(qsc),
+                table(
+                    scaling["scaling"],
+                    [
+                        "res",
+                        "controls",
+                        "status",
+                        "wall_s",
+                        "peak_rss_gib",
+                        "tracking_error",
+                        "tracking_ci95",
+                        "collision_steps",
+                        "max_collision_steps",
+                        "message",
+                    ],
+                ),
+            )
+        )
+        png = _pareto_plot(
+            scaling["scaling"], ctrack["tracking"] if ctrack else None, RESULTS / "pareto.png"
+        )
+        if png:
+            sections.append(
+                ("Pareto front", "![tracking error against solve time](results/pareto.png)")
+            )
+    if ctime:
+        sections.append(
+            (
+                "CEC per-step solve time" + _tag(qct),
+                table(ctime["timing"], list(ctime["timing"][0])),
+            )
+        )
+    if tools:
+        need = tools["matrix_memory_at_21x21x40"]
+        sections.append(
+            (
+                "Matrix-based MDP tools (QuantEcon DiscreteDP, sparse, policy iteration)"
+                + _tag(qt),
+                table(tools["mdptools"], list(tools["mdptools"][0]))
+                + f"\n\nAt 21x21x40 their transition matrix would need {need['sparse_csr_gib']:.0f} GiB"
+                f" as sparse CSR (dense: {need['dense_gib']:.3g} GiB); gpijax never forms it.",
+            )
+        )
+    if lat:
+        sections.append(
+            (
+                "Controller latency" + _tag(ql),
+                table(lat["latency"], list(lat["latency"][0]))
+                + f"\n\nImport of the lookup controller (no JAX): {lat['import']['lookup_import_s_median']:.3f} s",
+            )
+        )
+    for title, body in sections:
+        out += [f"## {title}", "", body, ""]
+    REPORT.write_text("\n".join(out))
+    return REPORT
