@@ -216,14 +216,19 @@ def bench_tracking(quick: bool) -> dict:
     res = (11, 11, 20) if quick else (21, 21, 40)
     seeds = range(5 if quick else 20)
     rows = []
-    combos = (
-        [("interp", "tuned")]
-        if quick
-        else [(m, p) for m in ("interp", "gaussian") for p in ("tuned", "seed")]
-    )
-    for model, preset in combos:
+    if quick:
+        combos = [("gaussian", "tuned", 0.1, 1.0)]
+    else:
+        combos = [(m, p, 0.1, 1.0) for m in ("gaussian", "interp") for p in ("tuned", "seed")]
+        combos += [
+            ("gaussian", "tuned", 0.0, 1.0),
+            ("interp", "tuned", 0.0, 1.0),
+            ("gaussian", "tuned", 0.05, 1.0),
+        ]
+        combos += [("gaussian", "tuned", 0.1, 0.8), ("gaussian", "tuned", 0.1, 1.2)]
+    for model, preset, margin, extent in combos:
         s = Scenario().with_preset(preset)
-        settings = SolverSettings(res=res, transition=model)
+        settings = SolverSettings(res=res, transition=model, obstacle_margin=margin, extent=extent)
         tab, _ = solve_cached(s, settings)
         hist = json.loads(tab.attrs["history_json"])
         for mode in MODES:
@@ -235,6 +240,8 @@ def bench_tracking(quick: bool) -> dict:
                     "transition": model,
                     "preset": preset,
                     "lookup": mode,
+                    "obstacle_margin": margin,
+                    "extent": extent,
                     "seeds": len(seeds),
                     "tracking_error": sm["tracking_error"]["mean"],
                     "tracking_ci95": sm["tracking_error"]["ci95"],
@@ -255,6 +262,8 @@ def bench_tracking(quick: bool) -> dict:
             [
                 "transition",
                 "preset",
+                "obstacle_margin",
+                "extent",
                 "lookup",
                 "tracking_error",
                 "tracking_ci95",

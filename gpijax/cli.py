@@ -73,6 +73,12 @@ def _add_gpi_args(p: argparse.ArgumentParser) -> None:
         help="stage cost of a node outside the free space",
     )
     p.add_argument(
+        "--obstacle-margin",
+        type=float,
+        default=d.obstacle_margin,
+        help="grow the obstacles by this margin (m) in the stage cost",
+    )
+    p.add_argument(
         "--max-memory",
         type=float,
         default=None,
@@ -93,6 +99,7 @@ def _settings_from_args(args):
         tol=args.tol,
         max_iter=args.max_iter,
         obstacle_cost=args.obstacle_cost,
+        obstacle_margin=args.obstacle_margin,
     )
 
 
@@ -113,9 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument(
         "--lookup",
-        choices=("nearest", "multilinear"),
-        default="nearest",
-        help="GPI: how the lookup controller reads the policy table",
+        choices=("nearest", "multilinear", "lookahead"),
+        default="lookahead",
+        help="GPI: how the lookup controller reads the policy (default lookahead: tracked best, see README)",
     )
     _add_gpi_args(sim)
     sim.add_argument("--horizon", type=int, default=None, help="CEC: horizon N")

@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     offline = time.perf_counter() - t0
     print(f"GPI policy {path} ready in {offline:.1f} s")
 
-    controllers = {"gpi": LookupController(table, "nearest")}
+    controllers = {"gpi": LookupController(table, "lookahead")}
     if not args.no_cec:
         from cec import CECController, CECSettings
 

@@ -10,8 +10,8 @@ Stage cost on the grid (seed eq. 13), split as ``ℓ'(t, e, u) = ℓ_s(t, e) + �
     ℓ_s(t, e) = p̄ᵀ Q p̄ + q (1 - \cos ē_θ)^2 + c_{obs}\,[r_t + p̄ \notin \mathcal F],
     \qquad ℓ_u(u) = uᵀ R u,
 
-where ``c_obs`` is the prohibitive cost of a node whose position lies inside an obstacle or
-outside the workspace (the seed's "∞", configurable as ``obstacle_cost``).
+where ``c_obs`` is the prohibitive cost of a node whose position lies inside an obstacle (grown by
+``obstacle_margin``) or outside the workspace (the seed's "∞", configurable as ``obstacle_cost``).
 
 Noise-free means (seed eq. 5-6) from node ``(x, y, θ)`` at time t under ``(v, ω)``::
 
@@ -90,7 +90,10 @@ def build_mdp(scenario: Scenario, settings: SolverSettings) -> DiscreteMDP:
     track = c.Q[0] * ex**2 + c.Q[1] * ey**2 + c.q * (1.0 - np.cos(eth)) ** 2
     px = ref[:-1, 0, None, None] + grid.ex[None, :, None]
     py = ref[:-1, 1, None, None] + grid.ey[None, None, :]
-    blocked = ~scenario.world.is_free(px, py)  # (T, NX, NY)
+    world = scenario.world
+    blocked = ~world.in_workspace(px, py) | (
+        world.clearance(px, py) < settings.obstacle_margin
+    )  # (T, NX, NY)
     stage = track[None] + settings.obstacle_cost * blocked[..., None]
     stage_u = c.R[0] * v[:, None] ** 2 + c.R[1] * w[None, :] ** 2
     sx, sy, sth = rb.noise_std

@@ -42,17 +42,20 @@ class SolverSettings:
             ``obstacle_cost / (1 - γ)``, where float32 resolves about 1e-7 relative).
         max_iter: maximum number of improvements.
         obstacle_cost: stage cost of a node whose position lies outside the free space.
+        obstacle_margin: nodes closer than this to an obstacle edge (m) also get ``obstacle_cost``
+            (a safety margin against noise between grid nodes; 0 = the exact free space).
         quadrature: Gauss-Hermite points per axis for the ``interp`` model.
     """
 
     res: tuple[int, int, int] = (21, 21, 40)
     controls: tuple[int, int] = (11, 21)
     extent: float = 1.0
-    transition: str = "interp"
+    transition: str = "gaussian"
     eval_sweeps: int = 5
     tol: float = 1e-5
     max_iter: int = 60
     obstacle_cost: float = 1000.0
+    obstacle_margin: float = 0.1
     quadrature: int = 3
 
     def __post_init__(self):
@@ -78,6 +81,10 @@ class SolverSettings:
         if not (self.obstacle_cost >= 0 and math.isfinite(self.obstacle_cost)):
             raise GpijaxError(
                 f"--obstacle-cost must be a non-negative number, got {self.obstacle_cost}"
+            )
+        if not (self.obstacle_margin >= 0 and math.isfinite(self.obstacle_margin)):
+            raise GpijaxError(
+                f"--obstacle-margin must be a non-negative number, got {self.obstacle_margin}"
             )
         if self.quadrature not in (1, 2, 3, 4, 5):
             raise GpijaxError(f"quadrature must be 1..5 points, got {self.quadrature}")
