@@ -120,7 +120,8 @@ def bench_sweep(quick: bool) -> dict:
 def bench_scaling(quick: bool) -> dict:
     """Cold solve time and peak memory by resolution, then 20-seed tracking with each policy.
 
-    Grid resolutions 11x11x20 .. 41x41x80 (11x21 controls) and control resolutions at 21x21x40:
+    Grid resolutions 11x11x20 .. 41x41x80 (11x21 controls) and control resolutions at 21x21x40,
+    tracked with the default lookahead lookup:
     the design report's resolution trade-off.
     """
     from gpijax.cache import cache_path
@@ -160,7 +161,7 @@ def bench_scaling(quick: bool) -> dict:
             if r["returncode"] == 0:
                 settings = SolverSettings.from_strings(res=res, controls=ctl)
                 tab = load_policy(Path(cache) / cache_path(s, settings).name, scenario=s)
-                sm = run_seeds(s, LookupController(tab, "nearest"), seeds)
+                sm = run_seeds(s, LookupController(tab, "lookahead"), seeds)
                 row.update(
                     tracking_error=sm["summary"]["tracking_error"]["mean"],
                     tracking_ci95=sm["summary"]["tracking_error"]["ci95"],

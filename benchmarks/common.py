@@ -6,10 +6,10 @@ import datetime
 import json
 import os
 import platform
-import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -60,21 +60,33 @@ def timeit(fn, repeat: int = 5, warmup: int = 1) -> dict:
 
 
 def run_child(args: list[str], env: dict | None = None, timeout: float = 1800) -> dict:
-    """Run a command, returning wall time, exit code, peak RSS of the child and its output tail."""
-    t0 = time.perf_counter()
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    proc = subprocess.run(
-        args, capture_output=True, text=True, env={**os.environ, **(env or {})}, timeout=timeout
-    )
-    wall = time.perf_counter() - t0
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    """Run a command: wall time, exit code, peak RSS of *that* child (``os.wait4``), output tails."""
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(
+            args, stdout=out, stderr=err, text=True, env={**os.environ, **(env or {})}
+        )
+        deadline = t0 + timeout
+        while True:
+            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+            if pid:
+                break
+            if time.perf_counter() > deadline:
+                proc.kill()
+                pid, status, usage = os.wait4(proc.pid, 0)
+                break
+            time.sleep(0.05)
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        stdout, stderr = out.read(), err.read()
     return {
         "wall_s": wall,
         "returncode": proc.returncode,
-        # ru_maxrss is the max over all children so far: valid when this child is the largest
-        "peak_rss_gib": max(peak, before) / 1024**2,
-        "stdout_tail": proc.stdout[-2000:],
-        "stderr_tail": proc.stderr[-2000:],
+        "peak_rss_gib": usage.ru_maxrss / 1024**2,  # kilobytes on Linux
+        "stdout_tail": stdout[-2000:],
+        "stderr_tail": stderr[-2000:],
     }
 
 
