@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-dev
 BSTAMP := $(VENV)/.installed-bench
 
-.PHONY: demo test lint format bench bench-quick clean
+.PHONY: demo test lint format bench bench-huge bench-quick clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,10 @@ test: lint
 
 bench: $(BSTAMP)
 	$(BIN)/python -m benchmarks.run --full
+
+bench-huge: $(BSTAMP)
+	GPIJAX_BENCH_HUGE=1 $(BIN)/python -m benchmarks.bench_gpi --only scaling --tag huge
+	$(BIN)/python -m benchmarks.run --full --report-only
 
 bench-quick: $(BSTAMP)
 	$(BIN)/python -m benchmarks.run --quick

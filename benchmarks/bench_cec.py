@@ -77,12 +77,12 @@ def bench_tracking(quick: bool) -> dict:
             ("seed", CECSettings(horizon=5)),
             ("tuned", CECSettings(horizon=5)),
             ("tuned", CECSettings(horizon=20)),
-            ("tuned", CECSettings(horizon=10, margin=0.08)),
+            ("tuned", CECSettings(horizon=10, margin=0.12)),
             ("tuned", CECSettings(horizon=10, margin=0.16)),
+            ("tuned", CECSettings(horizon=10, margin=0.25)),
             ("tuned", CECSettings(horizon=10, terminal="quadratic")),
             ("tuned", CECSettings(horizon=10, shooting="single")),
             ("tuned", CECSettings(horizon=10, terminal="gpi")),
-            ("tuned", CECSettings(horizon=5, terminal="gpi")),
         ]
     rows = []
     for preset, st in configs:

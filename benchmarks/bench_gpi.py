@@ -18,6 +18,8 @@ import numpy as np
 from benchmarks.common import gpijax_cmd, run_child, table, timeit, write_result
 
 SECTIONS = ("solve", "sweep", "scaling", "cache", "tracking")
+# 41x41x80 takes longer than the whole 30-minute suite on 2 cores: `make bench-huge` runs it alone
+HUGE = os.environ.get("GPIJAX_BENCH_HUGE") == "1"
 
 
 def bench_solve(quick: bool) -> dict:
@@ -284,6 +286,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--only", default=",".join(SECTIONS))
+    ap.add_argument("--tag", default="", help="suffix of the result file names (e.g. huge)")
     args = ap.parse_args(argv)
     for name in args.only.split(","):
         if name not in SECTIONS:

@@ -99,7 +99,7 @@ def bench_mdptools(quick: bool) -> dict:
     sizes = (
         [((5, 5, 8), (3, 3))]
         if quick
-        else [((5, 5, 8), (3, 3)), ((7, 7, 8), (3, 5)), ((9, 9, 12), (5, 7))]
+        else [((5, 5, 8), (3, 3)), ((7, 7, 8), (3, 5)), ((9, 9, 10), (3, 5))]
     )
     s = Scenario()
     rows_out = []

@@ -31,7 +31,7 @@ class CECSettings:
     solver: str = "ipopt"
     terminal: str = "none"
     terminal_weight: float = 5.0
-    margin: float = 0.12
+    margin: float = 0.2
     slack_weight: float = 1e4
     shooting: str = "multiple"
     max_iter: int = 100
