@@ -132,14 +132,13 @@ def bench_scaling(quick: bool) -> dict:
     from gpijax.settings import SolverSettings
     from gpijax.simulate import run_seeds
 
-    cases = [("11x11x20", "11x21"), ("21x21x40", "11x21")]
-    if not quick:
-        cases += [
-            ("31x31x60", "11x21"),
-            ("41x41x80", "11x21"),
-            ("21x21x40", "5x11"),
-            ("21x21x40", "7x15"),
-        ]
+    if HUGE:
+        cases = [("41x41x80", "11x21")]
+    elif quick:
+        cases = [("11x11x20", "11x21"), ("15x15x24", "7x15")]
+    else:
+        cases = [("11x11x20", "11x21"), ("21x21x40", "11x21"), ("31x31x60", "11x21")]
+        cases += [("21x21x40", "5x11"), ("21x21x40", "7x15")]
     seeds = range(5 if quick else 20)
     s = Scenario()
     rows = []
