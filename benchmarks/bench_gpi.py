@@ -169,6 +169,7 @@ def bench_scaling(quick: bool) -> dict:
                     collision_steps=sm["summary"]["collision_steps"]["mean"],
                     max_collision_steps=max(x["collision_steps"] for x in sm["runs"]),
                     seeds=len(seeds),
+                    lookup="lookahead",
                 )
             rows.append(row)
             print(table([row], list(row)))

@@ -131,7 +131,8 @@ def write_report() -> Path:
         for r in gtrack["tracking"]:
             rows.append(
                 {
-                    "controller": f"GPI {r['res']} {r['transition']} {r['preset']} ({r['lookup']})",
+                    "controller": f"GPI {r['res']} {r['transition']} {r['preset']} margin={r.get('obstacle_margin')}"
+                    f" E={r.get('extent')} ({r['lookup']})",
                     "tracking_error": f"{r['tracking_error']:.1f} ± {r['tracking_ci95']:.1f}",
                     "position_error": r["position_error"],
                     "heading_error": r["heading_error"],
@@ -245,6 +246,10 @@ def write_report() -> Path:
         )
     if cache:
         sections.append(("Cache" + _tag(qc), table([cache["cache"]], list(cache["cache"]))))
+    huge, _ = _load("gpi_scaling_huge")
+    notes = [d["note"] for d in (scaling, huge) if d and d.get("note")]
+    if huge:
+        scaling = {"scaling": (scaling["scaling"] if scaling else []) + huge["scaling"]}
     if scaling:
         sections.append(
             (
@@ -257,6 +262,7 @@ def write_report() -> Path:
                         "status",
                         "wall_s",
                         "peak_rss_gib",
+                        "lookup",
                         "tracking_error",
                         "tracking_ci95",
                         "collision_steps",
@@ -273,6 +279,8 @@ def write_report() -> Path:
             sections.append(
                 ("Pareto front", "![tracking error against solve time](results/pareto.png)")
             )
+        for note in notes:
+            sections.append(("Note on the resolution rows", note))
     if ctime:
         sections.append(
             (
@@ -281,16 +289,17 @@ def write_report() -> Path:
             )
         )
     if tools:
-        need = tools["matrix_memory_at_21x21x40"]
-        sections.append(
-            (
-                "Matrix-based MDP tools (QuantEcon DiscreteDP, sparse, policy iteration)"
-                + _tag(qt),
-                table(tools["mdptools"], list(tools["mdptools"][0]))
-                + f"\n\nAt 21x21x40 their transition matrix would need {need['sparse_csr_gib']:.0f} GiB"
-                f" as sparse CSR (dense: {need['dense_gib']:.3g} GiB); gpijax never forms it.",
-            )
+        n_states, n_pairs = 1_764_000, 1_764_000 * 231
+        csr = {k: (n_pairs * k * (8 + 4) + (n_pairs + 1) * 8) / 2**30 for k in (27, 48)}
+        dense = n_pairs * n_states * 8 / 2**30
+        body = table(tools["mdptools"], list(tools["mdptools"][0])) + (
+            "\n\n`gpijax_s` includes JIT compilation, which dominates on grids this small. At 21x21x40"
+            f" (407 M state-control pairs) their transition matrix would need {csr[27]:.0f} GiB as sparse CSR"
+            f" with the gaussian model's K = 27 pairs per row ({csr[48]:.0f} GiB with interp's K = 48;"
+            f" dense: {dense:.3g} GiB); gpijax never forms it."
         )
+        title = "Matrix-based MDP tools (QuantEcon DiscreteDP, sparse, policy iteration)" + _tag(qt)
+        sections.append((title, body))
     if lat:
         sections.append(
             (
