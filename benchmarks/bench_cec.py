@@ -7,12 +7,9 @@ Prints a table per section and writes ``benchmarks/results/cec_<section>.json``.
 
 from __future__ import annotations
 
-import argparse
-import os
-
 import numpy as np
 
-from benchmarks.common import table, write_result
+from benchmarks.common import section_main, table
 
 SECTIONS = ("timing", "tracking")
 
@@ -137,20 +134,7 @@ def bench_tracking(quick: bool) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", default=",".join(SECTIONS))
-    args = ap.parse_args(argv)
-    for name in args.only.split(","):
-        if name not in SECTIONS:
-            ap.error(f"unknown section {name!r}")
-        print(f"\n## cec {name}{' (quick)' if args.quick else ''}")
-        payload = globals()[f"bench_{name}"](args.quick)
-        path = write_result(
-            f"cec_{name}{'_quick' if args.quick else ''}", {"quick": args.quick, **payload}
-        )
-        print(f"-> {os.path.relpath(path)}")
-    return 0
+    return section_main("cec", SECTIONS, globals(), __doc__, argv)
 
 
 if __name__ == "__main__":

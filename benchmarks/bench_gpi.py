@@ -7,7 +7,6 @@ Prints a table per section and writes ``benchmarks/results/gpi_<section>.json``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import tempfile
@@ -15,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import gpijax_cmd, run_child, table, timeit, write_result
+from benchmarks.common import gpijax_cmd, run_child, section_main, table, timeit
 
 SECTIONS = ("solve", "sweep", "scaling", "cache", "tracking")
 # 41x41x80 takes longer than the whole 30-minute suite on 2 cores: `make bench-huge` runs it alone
@@ -283,21 +282,7 @@ def bench_tracking(quick: bool) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", default=",".join(SECTIONS))
-    ap.add_argument("--tag", default="", help="suffix of the result file names (e.g. huge)")
-    args = ap.parse_args(argv)
-    for name in args.only.split(","):
-        if name not in SECTIONS:
-            ap.error(f"unknown section {name!r}")
-        print(f"\n## gpi {name}{' (quick)' if args.quick else ''}")
-        payload = globals()[f"bench_{name}"](args.quick)
-        path = write_result(
-            f"gpi_{name}{'_quick' if args.quick else ''}", {"quick": args.quick, **payload}
-        )
-        print(f"-> {os.path.relpath(path)}")
-    return 0
+    return section_main("gpi", SECTIONS, globals(), __doc__, argv)
 
 
 if __name__ == "__main__":

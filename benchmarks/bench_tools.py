@@ -9,8 +9,6 @@
 
 from __future__ import annotations
 
-import argparse
-import os
 import subprocess
 import sys
 import time
@@ -18,7 +16,7 @@ import tracemalloc
 
 import numpy as np
 
-from benchmarks.common import table, timeit, write_result
+from benchmarks.common import section_main, table, timeit
 
 SECTIONS = ("floor", "mdptools", "latency")
 
@@ -144,9 +142,10 @@ def bench_mdptools(quick: bool) -> dict:
             }
         )
     # what the matrices would need at 21x21x40 (T=100, 11x21 controls, K=48 for interp)
-    N, L, K = 1_764_000, 1_764_000 * 231, 48
+    N, L = 1_764_000, 1_764_000 * 231  # K = 27 pairs for the default gaussian model, 48 for interp
     need = {
-        "sparse_csr_gib": (L * K * (8 + 4) + (L + 1) * 8) / 2**30,
+        "sparse_csr_gib": (L * 27 * (8 + 4) + (L + 1) * 8) / 2**30,
+        "sparse_csr_gib_interp": (L * 48 * (8 + 4) + (L + 1) * 8) / 2**30,
         "dense_gib": L * N * 8 / 2**30,
     }
     print(table(rows_out, list(rows_out[0])))
@@ -194,20 +193,7 @@ def bench_latency(quick: bool) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", default=",".join(SECTIONS))
-    args = ap.parse_args(argv)
-    for name in args.only.split(","):
-        if name not in SECTIONS:
-            ap.error(f"unknown section {name!r}")
-        print(f"\n## tools {name}{' (quick)' if args.quick else ''}")
-        payload = globals()[f"bench_{name}"](args.quick)
-        path = write_result(
-            f"tools_{name}{'_quick' if args.quick else ''}", {"quick": args.quick, **payload}
-        )
-        print(f"-> {os.path.relpath(path)}")
-    return 0
+    return section_main("tools", SECTIONS, globals(), __doc__, argv)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import json
 import os
@@ -114,3 +115,21 @@ def table(rows: list[dict], cols: list[str]) -> str:
 
 def gpijax_cmd() -> list[str]:
     return [sys.executable, "-m", "gpijax.cli"]
+
+
+def section_main(prefix: str, sections: tuple[str, ...], funcs: dict, doc: str, argv=None) -> int:
+    """Shared command line of the benchmark modules: ``[--quick] [--only a,b] [--tag T]``."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", default=",".join(sections))
+    ap.add_argument("--tag", default="", help="suffix of the result file names (e.g. huge)")
+    args = ap.parse_args(argv)
+    for name in args.only.split(","):
+        if name not in sections:
+            ap.error(f"unknown section {name!r}")
+        print(f"\n## {prefix} {name}{' (quick)' if args.quick else ''}", flush=True)
+        payload = funcs[f"bench_{name}"](args.quick)
+        tag = ("_quick" if args.quick else "") + (f"_{args.tag}" if args.tag else "")
+        path = write_result(f"{prefix}_{name}{tag}", {"quick": args.quick, **payload})
+        print(f"-> {os.path.relpath(path)}", flush=True)
+    return 0
