@@ -38,7 +38,8 @@ def _pareto_plot(scaling: list[dict], cec_rows: list[dict] | None, path: Path) -
             r["wall_s"], r["tracking_error"], yerr=r.get("tracking_ci95", 0), fmt="o", color="C0"
         )
         ax.annotate(
-            f"{r['res']}\n{r['controls']}",
+            f"{r['res']}\n{r['controls']}"
+            + (f" ({r['lookup']})" if r.get("lookup") not in (None, "lookahead") else ""),
             (r["wall_s"], r["tracking_error"]),
             fontsize=7,
             xytext=(4, 4),
@@ -66,7 +67,8 @@ def _pareto_plot(scaling: list[dict], cec_rows: list[dict] | None, path: Path) -
             c["tracking_error"],
             color="C1",
             ls="--",
-            label=f"CEC N={c['horizon']} ({c['preset']}): {c['step_ms_median']:.1f} ms per step online",
+            label=f"best collision-free CEC: N={c['horizon']}, {c['preset']}, margin {c['margin']} m,"
+            f" {c['step_ms_median']:.1f} ms per step online",
         )
     ax.set_xscale("log")
     ax.set_xlabel("GPI offline solve time [s] (cold, 2 cores)")
