@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.common import section_main, table
+from benchmarks.common import section_main, table, tracking_fields
 
 SECTIONS = ("timing", "tracking")
 
@@ -88,7 +88,6 @@ def bench_tracking(quick: bool) -> dict:
         if st.terminal == "gpi":
             _, policy = solve_cached(s, SolverSettings(res=(11, 11, 20) if quick else (21, 21, 40)))
         r = _run(s, st, seeds, policy_file=policy)
-        sm = r["summary"]
         rows.append(
             {
                 "preset": preset,
@@ -96,18 +95,8 @@ def bench_tracking(quick: bool) -> dict:
                 "terminal": st.terminal,
                 "margin": st.margin,
                 "shooting": st.shooting,
-                "seeds": len(seeds),
-                "tracking_error": sm["tracking_error"]["mean"],
-                "tracking_ci95": sm["tracking_error"]["ci95"],
-                "position_error": sm["position_error"]["mean"],
-                "heading_error": sm["heading_error"]["mean"],
-                "starter_error": sm["starter_error"]["mean"],
-                "collision_steps": sm["collision_steps"]["mean"],
-                "max_collision_steps": max(x["collision_steps"] for x in r["runs"]),
-                "min_clearance": min(x["min_clearance"] for x in r["runs"]),
-                "solver_failures": sm["solver_failures"]["mean"],
-                "step_ms_median": float(np.median([x["step_ms_mean"] for x in r["runs"]])),
-                "step_ms_p95": float(np.median([x["step_ms_p95"] for x in r["runs"]])),
+                **tracking_fields(r),
+                "solver_failures": r["summary"]["solver_failures"]["mean"],
             }
         )
     print(

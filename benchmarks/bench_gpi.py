@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import gpijax_cmd, run_child, section_main, table, timeit
+from benchmarks.common import gpijax_cmd, run_child, section_main, table, timeit, tracking_fields
 
 SECTIONS = ("solve", "sweep", "scaling", "cache", "tracking")
 # 41x41x80 takes longer than the whole 30-minute suite on 2 cores: `make bench-huge` runs it alone
@@ -235,7 +235,6 @@ def bench_tracking(quick: bool) -> dict:
         hist = json.loads(tab.attrs["history_json"])
         for mode in MODES:
             r = run_seeds(s, LookupController(tab, mode), seeds)
-            sm = r["summary"]
             rows.append(
                 {
                     "res": "x".join(map(str, res)),
@@ -244,16 +243,7 @@ def bench_tracking(quick: bool) -> dict:
                     "lookup": mode,
                     "obstacle_margin": margin,
                     "extent": extent,
-                    "seeds": len(seeds),
-                    "tracking_error": sm["tracking_error"]["mean"],
-                    "tracking_ci95": sm["tracking_error"]["ci95"],
-                    "position_error": sm["position_error"]["mean"],
-                    "heading_error": sm["heading_error"]["mean"],
-                    "starter_error": sm["starter_error"]["mean"],
-                    "collision_steps": sm["collision_steps"]["mean"],
-                    "max_collision_steps": max(x["collision_steps"] for x in r["runs"]),
-                    "min_clearance": min(x["min_clearance"] for x in r["runs"]),
-                    "step_ms_median": float(np.median([x["step_ms_mean"] for x in r["runs"]])),
+                    **tracking_fields(r),
                     "solve_s": json.loads(tab.attrs["timings_json"]).get("total"),
                     "improvements": len(hist),
                 }

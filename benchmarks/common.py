@@ -133,3 +133,21 @@ def section_main(prefix: str, sections: tuple[str, ...], funcs: dict, doc: str, 
         path = write_result(f"{prefix}_{name}{tag}", {"quick": args.quick, **payload})
         print(f"-> {os.path.relpath(path)}", flush=True)
     return 0
+
+
+def tracking_fields(result: dict) -> dict:
+    """The tracking columns every benchmark reports, from a :func:`gpijax.simulate.run_seeds` result."""
+    sm, runs = result["summary"], result["runs"]
+    return {
+        "seeds": len(runs),
+        "tracking_error": sm["tracking_error"]["mean"],
+        "tracking_ci95": sm["tracking_error"]["ci95"],
+        "position_error": sm["position_error"]["mean"],
+        "heading_error": sm["heading_error"]["mean"],
+        "starter_error": sm["starter_error"]["mean"],
+        "collision_steps": sm["collision_steps"]["mean"],
+        "max_collision_steps": max(x["collision_steps"] for x in runs),
+        "min_clearance": min(x["min_clearance"] for x in runs),
+        "step_ms_median": statistics.median(x["step_ms_mean"] for x in runs),
+        "step_ms_p95": statistics.median(x["step_ms_p95"] for x in runs),
+    }
