@@ -80,6 +80,22 @@ def _pareto_plot(scaling: list[dict], cec_rows: list[dict] | None, path: Path) -
     return path
 
 
+def _controller_row(name: str, r: dict, step_ms, offline: str) -> dict:
+    """One row of the side-by-side table from a tracking result (baseline, GPI or CEC)."""
+    return {
+        "controller": name,
+        "tracking_error": f"{r['tracking_error']:.1f} ± {r['tracking_ci95']:.1f}",
+        "position_error": r["position_error"],
+        "heading_error": r["heading_error"],
+        "starter_error": r["starter_error"],
+        "collision_steps": r["collision_steps"],
+        "max_collisions": r["max_collision_steps"],
+        "min_clearance": r["min_clearance"],
+        "step_ms": step_ms,
+        "offline": offline,
+    }
+
+
 def write_report() -> Path:
     out = ["# Benchmark results", ""]
     first = None
@@ -115,54 +131,19 @@ def write_report() -> Path:
     rows = []
     if base:
         b = base["baseline"]
-        rows.append(
-            {
-                "controller": "baseline P",
-                "tracking_error": f"{b['tracking_error']:.1f} ± {b['tracking_ci95']:.1f}",
-                "position_error": b["position_error"],
-                "heading_error": b["heading_error"],
-                "starter_error": b["starter_error"],
-                "collision_steps": b["collision_steps"],
-                "max_collisions": b["max_collision_steps"],
-                "min_clearance": b["min_clearance"],
-                "step_ms": b["step_ms_mean"],
-                "offline": "-",
-            }
-        )
+        rows.append(_controller_row("baseline P", b, b["step_ms_mean"], "-"))
     if gtrack:
         for r in gtrack["tracking"]:
-            rows.append(
-                {
-                    "controller": f"GPI {r['res']} {r['transition']} {r['preset']} margin={r.get('obstacle_margin')}"
-                    f" E={r.get('extent')} ({r['lookup']})",
-                    "tracking_error": f"{r['tracking_error']:.1f} ± {r['tracking_ci95']:.1f}",
-                    "position_error": r["position_error"],
-                    "heading_error": r["heading_error"],
-                    "starter_error": r["starter_error"],
-                    "collision_steps": r["collision_steps"],
-                    "max_collisions": r["max_collision_steps"],
-                    "min_clearance": r["min_clearance"],
-                    "step_ms": r["step_ms_median"],
-                    "offline": f"{r['solve_s']:.0f} s",
-                }
+            name = (
+                f"GPI {r['res']} {r['transition']} {r['preset']} margin={r.get('obstacle_margin')}"
+                f" E={r.get('extent')} ({r['lookup']})"
             )
+            rows.append(_controller_row(name, r, r["step_ms_median"], f"{r['solve_s']:.0f} s"))
     if ctrack:
         for r in ctrack["tracking"]:
             name = f"CEC N={r['horizon']} {r['preset']} terminal={r['terminal']} margin={r['margin']} {r['shooting']}"
-            rows.append(
-                {
-                    "controller": name,
-                    "tracking_error": f"{r['tracking_error']:.1f} ± {r['tracking_ci95']:.1f}",
-                    "position_error": r["position_error"],
-                    "heading_error": r["heading_error"],
-                    "starter_error": r["starter_error"],
-                    "collision_steps": r["collision_steps"],
-                    "max_collisions": r["max_collision_steps"],
-                    "min_clearance": r["min_clearance"],
-                    "step_ms": f"{r['step_ms_median']:.2f} / p95 {r['step_ms_p95']:.2f}",
-                    "offline": "-",
-                }
-            )
+            step = f"{r['step_ms_median']:.2f} / p95 {r['step_ms_p95']:.2f}"
+            rows.append(_controller_row(name, r, step, "-"))
     if rows:
         sections.append(
             (

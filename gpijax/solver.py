@@ -57,7 +57,8 @@ class Solution:
         history: one dict per improvement: iteration, residual, changed, eval sweeps, times.
         converged: whether the stopping rule was met before ``max_iter``.
         clamped_fraction: share of (state, control) pairs whose mean left the position grid.
-        timings: seconds per phase (compile, improve, tables, evaluate, total).
+        timings: seconds per phase (improve, tables, evaluate, total; ``first_improve_s`` includes
+            compilation).
     """
 
     policy: np.ndarray
@@ -88,7 +89,6 @@ class Kernels:
         self.lu = jnp.asarray(mdp.stage_control)
         self.batch = batch
         self.improve = jax.jit(self._improve)
-        self.tables = jax.jit(self._tables)
         self.flat_tables = jax.jit(self._flat_tables)
         self.evaluate = jax.jit(self._evaluate)
 
