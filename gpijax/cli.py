@@ -22,7 +22,11 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML file (defaults: SCENARIO.md)")
+    p.add_argument(
+        "--scenario",
+        metavar="NAME|FILE",
+        help="a suite scenario by name (`gpijax scenario list`) or a TOML file (default: `default`)",
+    )
     p.add_argument(
         "--preset", choices=("seed", "tuned"), help="cost preset (default: the scenario's)"
     )
@@ -141,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     scn_sub = scn.add_subparsers(dest="scenario_command", required=True, parser_class=_Parser)
     show = scn_sub.add_parser("show", help="print the resolved scenario as TOML")
     _add_scenario_args(show)
+    scn_sub.add_parser("list", help="list the scenario suite shipped with the package")
 
     solve = sub.add_parser("solve", help="solve the GPI policy (or load it from the cache)")
     _add_scenario_args(solve)
@@ -162,9 +167,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _scenario(args):
-    from .scenario import load_scenario
+    from .scenario import load_scenario, scenario_warnings
 
-    return load_scenario(args.scenario, overrides=args.overrides, preset=args.preset)
+    scenario = load_scenario(args.scenario, overrides=args.overrides, preset=args.preset)
+    for line in scenario_warnings(scenario):
+        print(f"gpijax: warning: {line}", file=sys.stderr)
+    return scenario
 
 
 def _print_table(name: str, result: dict) -> None:
@@ -240,6 +248,13 @@ def cmd_simulate(args) -> int:
 def cmd_scenario(args) -> int:
     from .scenario import dumps_toml
 
+    if args.scenario_command == "list":
+        from .scenarios import SUITE, describe
+
+        width = max(map(len, SUITE))
+        for name in SUITE:
+            print(f"{name:<{width}}  {describe(name)}")
+        return 0
     sys.stdout.write(dumps_toml(_scenario(args)))
     return 0
 

@@ -52,8 +52,13 @@ def _digest(obj) -> str:
 
 
 def scenario_hash(scenario: Scenario) -> str:
-    """Hash of a scenario's content (a table reference counts by its rows, not its path)."""
+    """Hash of what a policy depends on: the scenario without ``[episode]``.
+
+    The start state and the number of steps do not change the solved policy, so they are left
+    out (a policy serves any start). A table reference counts by its rows, not its path.
+    """
     d = to_dict(scenario)
+    d.pop("episode")
     if scenario.reference.kind == "table":
         d["reference"] = {"kind": "table", "rows": [list(r) for r in scenario.reference.rows]}
     return _digest(d)

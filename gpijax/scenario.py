@@ -35,6 +35,9 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 TWO_PI = 2.0 * math.pi
+#: Largest gap (m + rad) a Lissajous may have between its last and first point: 1 mm is far below
+#: the motion noise, so a curve within it is periodic for every purpose here.
+WRAP_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -105,15 +108,23 @@ class Lissajous:
     def period(self, dt: float) -> int:
         return int(round(TWO_PI / (self.a * dt)))
 
-    def table(self, dt: float) -> np.ndarray:
-        k = np.arange(self.period(dt) + 1) % self.period(dt)
-        s = k * dt
+    def _at(self, s):
         rx = self.center[0] + self.A * np.sin(self.a * s + self.delta)
         ry = self.center[1] + self.B * np.sin(self.b * s)
         alpha = np.arctan2(
             self.B * self.b * np.cos(self.b * s), self.A * self.a * np.cos(self.a * s + self.delta)
         )
         return np.stack([rx, ry, alpha], axis=-1)
+
+    def wrap_jump(self, dt: float) -> float:
+        """Gap between the curve at ``T·dt`` and at 0 (position in m plus heading in rad)."""
+        end, start = self._at(np.array(self.period(dt) * dt)), self._at(np.array(0.0))
+        dp = float(np.hypot(*(end[:2] - start[:2])))
+        return dp + abs(float(_wrap(end[2] - start[2])))
+
+    def table(self, dt: float) -> np.ndarray:
+        k = np.arange(self.period(dt) + 1) % self.period(dt)
+        return self._at(k * dt)
 
 
 @dataclass(frozen=True)
@@ -384,6 +395,15 @@ def validate(s: Scenario) -> None:
     ref = s.reference
     if isinstance(ref, Lissajous) and ref.a <= 0:
         raise ScenarioError(f"reference.a must be positive (it sets the period), got {ref.a}")
+    if isinstance(ref, Lissajous) and s.period >= 2:
+        jump = ref.wrap_jump(r.dt)
+        if jump > WRAP_TOL:
+            T = s.period
+            raise ScenarioError(
+                f"reference: this Lissajous is not periodic with T = round(2π/(a·dt)) = {T} steps "
+                f"(position and heading jump by {jump:.3g} m + rad at the wrap): a·T·dt and b·T·dt must be multiples of 2π, "
+                f"e.g. a = 2π/({T}·dt) and b an integer multiple of a"
+            )
     if isinstance(ref, Circle):
         if ref.period_s <= 0:
             raise ScenarioError(f"reference.period_s must be positive, got {ref.period_s}")
@@ -402,6 +422,28 @@ def validate(s: Scenario) -> None:
     sx, sy, _ = e.start
     if not (x0 <= sx <= x1 and y0 <= sy <= y1):
         raise ScenarioError(f"episode.start ({sx}, {sy}) is outside the workspace")
+
+
+def scenario_warnings(s: Scenario) -> list[str]:
+    """Things that are allowed but probably not meant (one line each): e.g. a start inside a disc."""
+    out = []
+    sx, sy, _ = s.episode.start
+    for i, (cx, cy, rad) in enumerate(s.world.obstacles):
+        if math.hypot(sx - cx, sy - cy) < rad:
+            out.append(
+                f"episode.start ({sx:g}, {sy:g}) lies inside world.obstacles[{i}]: "
+                "every controller starts in collision"
+            )
+    if isinstance(s.reference, Table):
+        tab = s.reference_table()[:, :2]
+        steps = np.hypot(*np.diff(tab, axis=0).T)
+        if len(steps) > 2 and steps[-1] > 3.0 * max(np.max(steps[:-1]), 1e-9):
+            out.append(
+                f"reference.file: the step from the last row back to the first is {steps[-1]:.3g} m, "
+                f"more than 3x the longest other step ({np.max(steps[:-1]):.3g} m): the table is "
+                "treated as periodic, so the reference jumps there"
+            )
+    return out
 
 
 def to_dict(s: Scenario) -> dict:
@@ -470,15 +512,33 @@ def parse_override(text: str) -> dict:
     return {parts[0]: {parts[1]: parsed}}
 
 
+def resolve_scenario_path(name_or_path: str | Path) -> Path:
+    """A scenario file path, or the file of a suite scenario named ``name_or_path``."""
+    from .scenarios import SUITE, suite_path
+
+    p = Path(name_or_path)
+    if not p.exists() and str(name_or_path) in SUITE:
+        return suite_path(str(name_or_path))
+    if not p.exists() and p.suffix == "" and len(p.parts) == 1:
+        raise ScenarioError(
+            f"--scenario {str(name_or_path)!r}: no such file and no suite scenario of that name "
+            f"(suite: {', '.join(SUITE)}; see `gpijax scenario list`)"
+        )
+    return p
+
+
 def load_scenario(
     path: str | Path | None = None,
     overrides: list[str] | tuple[str, ...] = (),
     preset: str | None = None,
 ) -> Scenario:
-    """Load a scenario: defaults, then the TOML file (if any), then the cost preset, then overrides."""
+    """Load a scenario: defaults, then the TOML file (if any), then the cost preset, then overrides.
+
+    ``path`` is a TOML file or the name of a suite scenario (:data:`gpijax.scenarios.SUITE`).
+    """
     s = Scenario()
     if path is not None:
-        p = Path(path)
+        p = resolve_scenario_path(path)
         try:
             text = p.read_text()
         except OSError as exc:
