@@ -128,6 +128,18 @@ def build_parser() -> argparse.ArgumentParser:
         default="lookahead",
         help="GPI: how the lookup controller reads the policy (default lookahead: tracked best, see README)",
     )
+    sim.add_argument(
+        "--no-extend",
+        dest="extend",
+        action="store_false",
+        help="GPI lookahead: clamp errors beyond the grid instead of extending the value there",
+    )
+    sim.add_argument(
+        "--no-guard",
+        dest="guard",
+        action="store_false",
+        help="GPI lookahead: do not check the true next position against obstacles and walls",
+    )
     _add_gpi_args(sim)
     sim.add_argument("--horizon", type=int, default=None, help="CEC: horizon N")
     sim.add_argument("--solver", default="ipopt", help="CEC: NLP solver (ipopt, sqpmethod)")
@@ -184,8 +196,8 @@ def _print_table(name: str, result: dict) -> None:
     for key in SCORE_NAMES:
         s = result["summary"][key]
         print(f"  {key:<16}{s['mean']:>12.3f}{s['ci95']:>10.3f}")
-    for key in ("solver_failures", "solver_iter_mean"):
-        if key in result["summary"]:
+    for key in result["summary"]:  # controller statistics (clamped steps, solver failures, ...)
+        if key not in SCORE_NAMES:
             s = result["summary"][key]
             print(f"  {key:<16}{s['mean']:>12.3f}{s['ci95']:>10.3f}")
 
@@ -207,7 +219,7 @@ def make_controller(args, scenario):
             policy, _ = solve_cached(
                 scenario, _settings_from_args(args), max_memory_gib=args.max_memory
             )
-        return LookupController(policy, mode=args.lookup)
+        return LookupController(policy, mode=args.lookup, extend=args.extend, guard=args.guard)
     from cec import CECController, CECSettings
 
     kw = {"solver": args.solver, "terminal": args.terminal}

@@ -1,15 +1,32 @@
-"""The lookup controller: serves a solved policy table with NumPy only (no JAX at run time).
+r"""The lookup controller: serves a solved policy table with NumPy only (no JAX at run time).
 
 For step k and state x it forms the error ``e = (p - r_t, wrap(θ - α_t))`` with ``t = k mod T``
 and reads the policy at ``(t, e)``. Modes:
 
 - ``nearest``: the control of the nearest node (the table as solved);
 - ``multilinear``: v and ω interpolated multilinearly between the 8 surrounding nodes;
-- ``lookahead``: one-step lookahead on the value function: the control minimising
-  ``ℓ_u(u) + γ V_{t+1}(ē'(u))`` with V read multilinearly at the noise-free mean
-  (the stage cost of the current state does not depend on u).
+- ``lookahead`` (the default): one-step lookahead on the value function, the control minimising
 
-Errors beyond the grid are clamped to its edge and counted in ``clamped``.
+  .. math::
+
+      J(u) = uᵀ R u + γ\, \tilde V_{t+1}(ē'(u)) + c_{obs}\, b(p'(u)),
+
+  with ``ē'(u)`` the noise-free next error and ``p'(u) = p + Δ v (\cos θ, \sin θ)`` the noise-free
+  next *position* (the stage cost of the current state does not depend on u).
+
+Off the grid (``|e_x|`` or ``|e_y| > E``) the table knows nothing, so the lookahead does not rely
+on it alone:
+
+- **value extension** (``extend=True``): ``Ṽ(e) = V(clamp e) + (Q_x (e_x² - clamp(e_x)²) +
+  Q_y (e_y² - clamp(e_y)²)) / (1 - γ)``, the excess quadratic error as if it persisted, so the
+  lookahead steers back towards the grid instead of along its flat edge;
+- **guard** (``guard=True``): ``b(p') = clip((m - d(p')) / m, 0, ∞)`` where ``d`` is the distance
+  from the true next position to the nearest obstacle edge or workspace edge and ``m`` the solve's
+  obstacle margin, so obstacles and walls are seen everywhere, not only at grid nodes. The robot can
+  always stop (``v = 0`` keeps ``p' = p``), so a next position outside the margin always exists
+  unless noise has already pushed it in; then the ramp prefers the way out.
+
+Steps whose error lies beyond the grid are counted (``clamped``; ``clamped_steps`` in the scores).
 
 Example::
 
@@ -20,29 +37,62 @@ Example::
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from .dynamics import error_step, tracking_error
 from .policy_file import PolicyTable, describe_policy_file, load_policy
 
 MODES = ("nearest", "multilinear", "lookahead")
+DEFAULT_MODE = "lookahead"
 
-__all__ = ["LookupController", "load_policy", "describe_policy_file", "MODES"]
+__all__ = ["LookupController", "load_policy", "describe_policy_file", "MODES", "DEFAULT_MODE"]
 
 
 class LookupController:
-    """Serve a :class:`~gpijax.policy_file.PolicyTable` (see module docstring for modes)."""
+    """Serve a :class:`~gpijax.policy_file.PolicyTable` (see the module docstring for the modes).
 
-    def __init__(self, table: PolicyTable, mode: str = "nearest"):
+    Args:
+        table: the solved policy.
+        mode: ``nearest``, ``multilinear`` or ``lookahead``.
+        extend: lookahead only: extend the value beyond the grid (module docstring).
+        guard: lookahead only: penalise true next positions near obstacles and walls.
+        guard_margin: the guard's margin ``m`` in metres (default: the solve's obstacle margin,
+            at least three position-noise standard deviations).
+    """
+
+    def __init__(
+        self,
+        table: PolicyTable,
+        mode: str = DEFAULT_MODE,
+        extend: bool = True,
+        guard: bool = True,
+        guard_margin: float | None = None,
+    ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.table, self.mode = table, mode
+        self.extend, self.guard = extend, guard
         self.grid = table.grid
         self.T = table.grid.period
         self.name = f"gpi-{mode}"
         sc = table.scenario
+        self.world = sc.world
         self.dt = sc.robot.dt
         self.gamma = sc.cost.gamma
+        self.Q = np.asarray(sc.cost.Q, dtype=float)
+        self.obstacle_cost = 1000.0
+        solved_margin = 0.0
+        try:
+            settings = json.loads(table.attrs.get("settings_json", "{}"))
+            self.obstacle_cost = float(settings.get("obstacle_cost", self.obstacle_cost))
+            solved_margin = float(settings.get("obstacle_margin", 0.0))
+        except (TypeError, ValueError):
+            pass
+        if guard_margin is None:
+            guard_margin = max(solved_margin, 3.0 * max(sc.robot.noise_std[:2]))
+        self.guard_margin = float(guard_margin)
         R = np.asarray(sc.cost.R)
         self.stage_u = (table.controls**2) @ R
         self.clamped = 0
@@ -52,14 +102,41 @@ class LookupController:
         self.clamped = 0
         self.steps = 0
 
+    def episode_stats(self) -> dict:
+        """Extra scores for the simulator: steps whose error lay beyond the grid."""
+        return {"clamped_steps": int(self.clamped)}
+
+    def extended_value(self, t: int, e: np.ndarray) -> np.ndarray:
+        """``Ṽ_t(e)`` for errors ``e`` of shape ``(..., 3)`` (multilinear inside, extended outside)."""
+        g, tab = self.grid, self.table
+        ix, iy, ith, w = g.multilinear(e)
+        v = np.sum(w * tab.value[t % self.T, ix, iy, ith], axis=-1)
+        if self.extend:
+            E = g.extent
+            ex, ey = e[..., 0], e[..., 1]
+            excess = self.Q[0] * (ex**2 - np.clip(ex, -E, E) ** 2) + self.Q[1] * (
+                ey**2 - np.clip(ey, -E, E) ** 2
+            )
+            v = v + excess / (1.0 - self.gamma)
+        return v
+
+    def barrier(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """``b(p) = clip((m - d(p)) / m, 0, ∞)``: 0 beyond the margin, 1 at an edge, more inside."""
+        x0, x1, y0, y1 = self.world.workspace
+        d = np.minimum(np.minimum(px - x0, x1 - px), np.minimum(py - y0, y1 - py))
+        d = np.minimum(d, self.world.clearance(px, py))
+        m = max(self.guard_margin, 1e-9)
+        return np.clip((m - d) / m, 0.0, None)
+
     def control(self, k: int, state) -> tuple[float, float]:
         t = k % self.T
-        ref = self.table.reference
-        e = tracking_error(np.asarray(state, dtype=float), ref[t])
+        tab = self.table
+        ref = tab.reference
+        state = np.asarray(state, dtype=float)
+        e = tracking_error(state, ref[t])
         self.steps += 1
         if self.grid.outside(e):
             self.clamped += 1
-        tab = self.table
         if self.mode == "nearest":
             ix, iy, ith = self.grid.nearest_index(e)
             u = tab.controls[tab.policy[t, ix, iy, ith]]
@@ -68,7 +145,11 @@ class LookupController:
             u = w @ tab.controls[tab.policy[t, ix, iy, ith]]
         else:
             nxt = error_step(e[None, :], tab.controls, ref[t], ref[t + 1], self.dt)
-            ix, iy, ith, w = self.grid.multilinear(nxt)
-            vnext = np.sum(w * tab.value[(t + 1) % self.T, ix, iy, ith], axis=-1)
-            u = tab.controls[int(np.argmin(self.stage_u + self.gamma * vnext))]
+            score = self.stage_u + self.gamma * self.extended_value(t + 1, nxt)
+            if self.guard and self.guard_margin > 0:
+                step = self.dt * tab.controls[:, 0]
+                px = state[0] + step * np.cos(state[2])
+                py = state[1] + step * np.sin(state[2])
+                score = score + self.obstacle_cost * self.barrier(px, py)
+            u = tab.controls[int(np.argmin(score))]
         return float(u[0]), float(u[1])

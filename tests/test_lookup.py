@@ -1,3 +1,4 @@
+import dataclasses
 import subprocess
 import sys
 
@@ -6,7 +7,8 @@ import pytest
 
 from gpijax import Scenario, SimpleController, run_seeds
 from gpijax.cache import solve_cached
-from gpijax.lookup import LookupController
+from gpijax.lookup import LookupController, load_policy
+from gpijax.scenario import dumps_toml
 from gpijax.settings import SolverSettings
 
 
@@ -46,3 +48,71 @@ def test_small_grid_policy_tracks_far_better_than_baseline(policy, mode):
     base = run_seeds(s, SimpleController(s), seeds)["summary"]
     assert gpi["tracking_error"]["mean"] < 0.5 * base["tracking_error"]["mean"]
     assert gpi["collision_steps"]["mean"] < base["collision_steps"]["mean"]
+
+
+def test_lookahead_at_nodes_is_the_solvers_greedy_policy(tmp_path):
+    """Zero noise + ``interp``: the transition of a node is the multilinear read of V at the mean,
+    so the lookahead (no extension, no guard) picks a minimiser of the solver's own Q-values."""
+    from gpijax.mdp_export import mdp_arrays
+    from gpijax.policy_file import write_policy
+    from gpijax.scenario import load_scenario
+    from gpijax.solver import solve
+
+    s = load_scenario(
+        overrides=[
+            'reference.kind="circle"',
+            "reference.radius=1.5",
+            "reference.period_s=4.0",
+            "robot.noise_std=[0.0, 0.0, 0.0]",
+        ]
+    )
+    settings = SolverSettings(
+        res=(7, 7, 8), controls=(3, 5), transition="interp", eval_sweeps=10, tol=1e-7
+    )
+    sol = solve(s, settings, verbose=False)
+    tab = load_policy(write_policy(tmp_path / "p.h5", sol, s, settings))
+    arr = mdp_arrays(s, settings)
+    g = tab.grid
+    T, S = g.period, g.states_per_slice
+    V = tab.value.reshape(-1).astype(float)
+    Q = arr["stage_cost"] + arr["gamma"] * np.sum(arr["prob"] * V[arr["next_index"]], axis=-1)
+    ctrl = LookupController(tab, "lookahead", extend=False, guard=False)
+    ref = s.reference_table()
+    worst = 0.0
+    for t in range(T):
+        for sidx in range(S):
+            ix, iy, ith = g.unravel(sidx)
+            e = np.array([g.ex[ix], g.ey[iy], g.eth[ith]])
+            state = np.array([ref[t, 0] + e[0], ref[t, 1] + e[1], ref[t, 2] + e[2]])
+            v, w = ctrl.control(t, state)
+            u = int(np.argmin(np.hypot(tab.controls[:, 0] - v, tab.controls[:, 1] - w)))
+            q = Q[t, sidx]
+            worst = max(worst, (q[u] - q.min()) / max(1.0, abs(q.min())))
+    assert worst < 1e-5  # float32 values: equal up to ties at the float32 resolution
+
+
+def test_off_grid_state_steers_back_and_guard_sees_obstacles(policy):
+    """A hand-made state 2.5 m behind the reference (far beyond the ±1 m grid)."""
+    s, tab = policy
+    ref = s.reference_at(0)
+    # facing the reference from 2.5 m away along -x: the extended value drives at it at full speed
+    state = np.array([ref[0] - 2.5, ref[1], 0.0])
+    ext = LookupController(tab, "lookahead", guard=False)
+    v, w = ext.control(0, state)
+    assert v >= 0.9
+    assert ext.episode_stats() == {"clamped_steps": 1}
+    # clamped, the value is flat in position beyond the edge: it has no reason to go full speed
+    flat = LookupController(tab, "lookahead", extend=False, guard=False)
+    assert flat.control(0, state)[0] < v
+    # an obstacle right ahead: the guard keeps the true next position outside the margin
+    obst = (float(state[0] + 0.55), float(state[1]), 0.25)
+    s2 = dataclasses.replace(s, world=dataclasses.replace(s.world, obstacles=(obst,)))
+    tab2 = dataclasses.replace(tab, attrs={**tab.attrs, "scenario_toml": dumps_toml(s2)})
+    guarded = LookupController(tab2, "lookahead")
+    v, w = guarded.control(0, state)
+    nxt = state[:2] + s.robot.dt * v * np.array([np.cos(state[2]), np.sin(state[2])])
+    assert s2.world.clearance(*nxt) >= guarded.guard_margin
+    unguarded = LookupController(tab2, "lookahead", guard=False)
+    v0, _ = unguarded.control(0, state)
+    nxt0 = state[:2] + s.robot.dt * v0 * np.array([1.0, 0.0])
+    assert s2.world.clearance(*nxt0) < guarded.guard_margin  # the test would fail without it

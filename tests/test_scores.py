@@ -43,6 +43,7 @@ def test_outside_workspace_counts_as_collision():
     states = np.array([[0, 0, 0], [3.5, 0, 0], [2.0, 2.0, 0]], dtype=float)
     s = score_episode(states, np.zeros((3, 3)), WORLD)
     assert s["collision_steps"] == 1
+    assert s["outside_steps"] == 1  # (3.5, 0) is outside; (2, 2) is inside the workspace
 
 
 def test_perfect_tracker_starter_error_is_about_126():

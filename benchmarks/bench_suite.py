@@ -1,0 +1,187 @@
+"""The scenario suite: every controller on every shipped scenario, against each scenario's floor.
+
+    python -m benchmarks.bench_suite [--quick] [--only choose,report]
+
+- ``choose``: the alternatives behind each default (GPI off-grid handling, CEC safety schemes) on
+  the seeds used for choosing, 0..19 (quick: 0..4), over the whole suite.
+- ``report``: the defaults on the reporting seeds 100..199 (quick: 100..104), one row per scenario
+  and controller, with ``tracking_error / floor``; the floor is the best noise-free whole-episode
+  plan (:mod:`benchmarks.floor`), computed once and cached.
+
+GPI policies come from the cache (``gpijax solve`` defaults, 21x21x40); a cold run solves them
+first (about a minute each on 2 cores). Writes ``benchmarks/results/suite_<section>.json``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from benchmarks.common import section_main, table
+
+SECTIONS = ("choose", "report")
+FLOOR_MARGIN = 0.1  # the GPI solve's obstacle margin: plans may pass obstacles at 0.1 m
+
+# Alternatives measured by `choose`; the first entry of each is the package default.
+GPI_VARIANTS = {
+    "extend+guard": {},
+    "extend": {"guard": False},
+    "guard": {"extend": False},
+    "clamp (0.1.0)": {"extend": False, "guard": False},
+    "nearest": {"mode": "nearest"},
+}
+CEC_VARIANTS: dict[str, dict] = {"default": {}}
+
+
+def _seeds(section: str, quick: bool) -> range:
+    if section == "choose":
+        return range(5 if quick else 20)
+    return range(100, 105 if quick else 200)
+
+
+def _policy(scenario):
+    from gpijax.cache import solve_cached
+    from gpijax.settings import SolverSettings
+
+    t0 = time.perf_counter()
+    tab, _ = solve_cached(scenario, SolverSettings())
+    return tab, time.perf_counter() - t0
+
+
+def _floor(scenario) -> float:
+    from benchmarks.floor import floor_cached
+
+    return float(floor_cached(scenario, FLOOR_MARGIN)["tracking_error"])
+
+
+def _row(name: str, controller: str, result: dict, floor: float) -> dict:
+    runs = result["runs"]
+
+    def mean(key):
+        vals = [r[key] for r in runs if key in r]
+        return float(np.mean(vals)) if vals else None
+
+    sm = result["summary"]["tracking_error"]
+    row = {
+        "scenario": name,
+        "controller": controller,
+        "seeds": len(runs),
+        "tracking_error": sm["mean"],
+        "tracking_ci95": sm["ci95"],
+        "floor": floor,
+        "ratio": sm["mean"] / floor,
+        "collision_steps": mean("collision_steps"),
+        "max_collision_steps": max(r["collision_steps"] for r in runs),
+        "seeds_colliding": sum(r["collision_steps"] > 0 for r in runs),
+        "max_outside_steps": max(r["outside_steps"] for r in runs),
+        "min_clearance": min(r["min_clearance"] for r in runs),
+        "step_ms_median": float(np.median([r["step_ms_mean"] for r in runs])),
+    }
+    for key in ("clamped_steps", "stopped_in_margin", "solver_failures"):
+        if any(key in r for r in runs):
+            row[key] = mean(key)
+    return row
+
+
+def _gpi(scenario, tab, kw: dict):
+    from gpijax.lookup import LookupController
+
+    return lambda: LookupController(tab, **kw)
+
+
+def _cec(scenario, kw: dict):
+    from cec import CECController, CECSettings
+
+    settings = CECSettings(**kw)
+    return lambda: CECController(scenario, settings)
+
+
+def _run_suite(section: str, quick: bool, gpi: dict, cec: dict, baseline: bool) -> list[dict]:
+    from gpijax.controllers import SimpleController
+    from gpijax.scenario import load_scenario
+    from gpijax.scenarios import SUITE
+    from gpijax.simulate import run_seeds
+
+    seeds = _seeds(section, quick)
+    rows = []
+    for name in SUITE:
+        s = load_scenario(name)
+        floor = _floor(s)
+        tab, solve_s = _policy(s)
+        todo = [(f"gpi {k}", _gpi(s, tab, kw)) for k, kw in gpi.items()]
+        todo += [(f"cec {k}", _cec(s, kw)) for k, kw in cec.items()]
+        if baseline:
+            todo.append(("baseline", lambda s=s: SimpleController(s)))
+        for label, factory in todo:
+            t0 = time.perf_counter()
+            row = _row(name, label, run_seeds(s, factory, seeds), floor)
+            rows.append(row)
+            print(
+                f"{name:15s} {label:20s} tracking {row['tracking_error']:7.1f} "
+                f"({row['ratio']:.2f}x floor {floor:.1f})  collisions {row['max_collision_steps']} "
+                f"max on {row['seeds_colliding']} seeds  [{time.perf_counter() - t0:.0f} s, "
+                f"policy {solve_s:.1f} s]",
+                flush=True,
+            )
+    return rows
+
+
+COLUMNS = [
+    "scenario",
+    "controller",
+    "tracking_error",
+    "tracking_ci95",
+    "floor",
+    "ratio",
+    "max_collision_steps",
+    "seeds_colliding",
+    "max_outside_steps",
+    "min_clearance",
+]
+
+
+def summarize_variants(rows: list[dict]) -> list[dict]:
+    """One line per controller variant over the whole suite (mean and worst ratio, collisions)."""
+    out = []
+    for label in dict.fromkeys(r["controller"] for r in rows):
+        mine = [r for r in rows if r["controller"] == label]
+        out.append(
+            {
+                "controller": label,
+                "scenarios": len(mine),
+                "mean_ratio": float(np.mean([r["ratio"] for r in mine])),
+                "worst_ratio": max(r["ratio"] for r in mine),
+                "worst_scenario": max(mine, key=lambda r: r["ratio"])["scenario"],
+                "collision_steps_total": float(
+                    sum(r["collision_steps"] * r["seeds"] for r in mine)
+                ),
+                "seeds_colliding": sum(r["seeds_colliding"] for r in mine),
+                "max_outside_steps": max(r["max_outside_steps"] for r in mine),
+            }
+        )
+    return out
+
+
+def bench_choose(quick: bool) -> dict:
+    rows = _run_suite("choose", quick, GPI_VARIANTS, CEC_VARIANTS, baseline=False)
+    summary = summarize_variants(rows)
+    print(table(summary, list(summary[0])))
+    return {"seeds": list(_seeds("choose", quick)), "rows": rows, "summary": summary}
+
+
+def bench_report(quick: bool) -> dict:
+    first = next(iter(GPI_VARIANTS))
+    rows = _run_suite("report", quick, {first: GPI_VARIANTS[first]}, {"default": {}}, baseline=True)
+    print(table(rows, COLUMNS))
+    summary = summarize_variants(rows)
+    print(table(summary, list(summary[0])))
+    return {"seeds": list(_seeds("report", quick)), "rows": rows, "summary": summary}
+
+
+def main(argv=None) -> int:
+    return section_main("suite", SECTIONS, globals(), __doc__, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
