@@ -1,0 +1,463 @@
+r"""The physical floor of a scenario: the best noise-free whole-episode plan, with perfect foresight.
+
+    python -m benchmarks.floor [--scenario NAME,...] [--margin 0.1] [--force]
+
+A plan that knows the whole reference in advance and meets no noise is what a feedback controller
+under noise can at best approach: its headline score is the *floor* the controllers of a scenario
+are measured against. It is one nonlinear program over the whole episode (multiple shooting,
+CasADi + IPOPT). The program is non-convex and IPOPT finds local optima, so the floor is the best
+plan found, an upper estimate of the true optimum (for the same margin), not a proven bound.
+
+Decision variables: states ``x_k = (p_k, θ_k)`` for k = 0..K (``x_0`` fixed to the start) and
+controls ``u_k = (v_k, ω_k)`` for k = 0..K-1. With the reference ``r_k = (r_{x,k}, r_{y,k}, α_k)``
+of step k (:meth:`~gpijax.scenario.Scenario.reference_at`):
+
+.. math::
+
+    \min_{x, u}\; \sum_{k=1}^{K} \sqrt{\lVert p_k - r_k \rVert^2 + (θ_k - \tilde α_k)^2 + ε^2}
+
+subject to
+
+- the Euler unicycle ``x_{k+1} = x_k + Δ (v_k \cos θ_k, v_k \sin θ_k, ω_k)`` (k = 0..K-1),
+- ``v_min ≤ v_k ≤ v_max``, ``ω_min ≤ ω_k ≤ ω_max``,
+- ``‖p_k - c_j‖² ≥ (r_j + m + δ)²`` for every disc ``(c_j, r_j)`` and k = 1..K,
+- ``p_k`` inside the workspace shrunk by ``δ``, k = 1..K.
+
+Here ``\tilde α`` is the reference heading unwrapped along the episode (``np.unwrap``) and θ is a
+continuous, unwrapped heading whose start is the start heading shifted by the multiple of 2π
+nearest to ``\tilde α_0``, so the objective is smooth; it equals the headline metric
+``Σ ‖(p_k - r_k, wrap(θ_k - α_k))‖`` (:func:`gpijax.scores.score_episode`) wherever
+``|θ_k - \tilde α_k| ≤ π`` and over-states it elsewhere. ``ε`` (down to 1e-4) smooths the norm at zero,
+``m`` is the safety margin and ``δ`` (1e-6) a guard so that the replay is collision-free even at
+``m = 0``.
+
+The NLP is non-convex (which side of a disc, when to cut a corner the robot cannot turn), so it
+is solved from two initial guesses,
+
+- ``reference``: the states on the reference (``θ = \tilde α``), the controls from its finite
+  differences clipped to the bounds;
+- ``simple``: the noise-free rollout of :class:`gpijax.controllers.SimpleController`;
+
+each along two continuation paths, every stage warm-started from the previous one:
+
+- ``direct``: the full problem with ``ε`` decreasing through :data:`EPS_SCHEDULE`
+  (1e-2 → 1e-4; IPOPT stalls at ε = 1e-4 from a cold start, since the optimum sits exactly on
+  the reference, at the kink of the norm, for many steps);
+- ``grow``: the discs grown from radius 0 to ``r_j + m`` (:data:`GROW`) at the first ε, then the
+  same ε decrease: a trajectory is pushed off the reference to the near side of each disc, which
+  escapes local minima that the direct path falls into (on ``default`` at m = 0.2: 21.08 against
+  21.32 from the best direct solve).
+
+Of all candidates and all their stages with the full discs, the replay (below) that scores best,
+collision-free first, is the floor.
+
+The reported scores are *not* the NLP objective: the optimal controls (clipped to the bounds) are
+replayed from the start through :func:`gpijax.dynamics.unicycle_step` without noise, exactly as
+:func:`gpijax.simulate.simulate` would apply them, and that trajectory is scored with
+:func:`gpijax.scores.score_episode`. A replay that collides is flagged (``collides``).
+
+Results are cached as JSON under ``benchmarks/results/floor/<key>.json``, the key being a SHA-256
+of the whole scenario (table references by their rows, not their path), the margin, the iteration
+cap and :data:`FLOOR_VERSION`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from gpijax.controllers import SimpleController
+from gpijax.dynamics import unicycle_step
+from gpijax.fileio import atomic_write_text
+from gpijax.scenario import Scenario, dumps_toml, load_scenario, to_dict
+from gpijax.scores import score_episode
+from gpijax.simulate import simulate
+
+from .common import RESULTS, table, write_result
+
+#: Bump when anything that changes a floor's numbers changes (objective, constraints, options).
+FLOOR_VERSION = "floor-1"
+#: Folder of the cached floors, one JSON file per (scenario, margin).
+FLOOR_DIR = RESULTS / "floor"
+#: Smoothing ``ε`` of the norm at zero error, decreased in stages (each warm-started from the last):
+#: IPOPT stalls at a small ε from a cold start, as many steps of the optimum sit exactly on the
+#: reference, where the norm has its kink.
+EPS_SCHEDULE = (1e-2, 1e-3, 3e-4, 1e-4)
+#: Obstacle growth of the ``grow`` path: radii ``s (r_j + m)`` for these ``s`` (at the first ε).
+GROW = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: Extra clearance from discs and workspace edges, so rounding never makes the replay collide.
+GUARD = 1e-6
+#: Initial guesses, and continuation paths from each (see the module docstring).
+INITS = ("reference", "simple")
+PATHS: dict[str, tuple[tuple[float, float], ...]] = {
+    "direct": tuple((1.0, e) for e in EPS_SCHEDULE),
+    "grow": tuple((s, EPS_SCHEDULE[0]) for s in GROW) + tuple((1.0, e) for e in EPS_SCHEDULE[1:]),
+}
+
+TWO_PI = 2.0 * math.pi
+
+
+def _episode_refs(scenario: Scenario) -> np.ndarray:
+    """``(K + 1, 3)`` references of steps 0..K, heading unwrapped along the episode."""
+    K = scenario.episode.steps
+    refs = np.array(scenario.reference_at(np.arange(K + 1)), dtype=float)
+    refs[:, 2] = np.unwrap(refs[:, 2])
+    return refs
+
+
+def _start_state(scenario: Scenario, alpha0: float) -> np.ndarray:
+    """The start with its heading shifted by the multiple of 2π nearest to ``alpha0``."""
+    x0 = np.asarray(scenario.episode.start, dtype=float).copy()
+    x0[2] += TWO_PI * round((alpha0 - x0[2]) / TWO_PI)
+    return x0
+
+
+def replay(scenario: Scenario, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Apply ``controls`` (clipped) noise-free from the start, as ``simulate`` does; score it.
+
+    Returns ``(states (K + 1, 3), clipped controls (K, 2), scores)``.
+    """
+    rb = scenario.robot
+    u = np.clip(np.asarray(controls, dtype=float), rb.u_lower, rb.u_upper)
+    K = len(u)
+    x = np.zeros((K + 1, 3))
+    x[0] = unicycle_step(np.asarray(scenario.episode.start, dtype=float), np.zeros(2), 0.0)
+    for k in range(K):
+        x[k + 1] = unicycle_step(x[k], u[k], rb.dt)
+    refs = scenario.reference_at(np.arange(K + 1))
+    return x, u, score_episode(x, refs, scenario.world)
+
+
+def _build(scenario: Scenario, refs: np.ndarray, x0: np.ndarray, margin: float, max_iter: int):
+    """Cold and warm-start NLP solvers and their bounds; the parameter is ``ε``.
+
+    Decision vector: ``vec(X (3, K+1))`` then ``vec(U (2, K))`` (column-major, state by state).
+    """
+    K = scenario.episode.steps
+    rb, world = scenario.robot, scenario.world
+    nX, nU = 3 * (K + 1), 2 * K
+    w = ca.SX.sym("w", nX + nU)
+    X = ca.reshape(w[:nX], 3, K + 1)
+    U = ca.reshape(w[nX:], 2, K)
+    eps = ca.SX.sym("eps")
+    f = 0
+    g = []
+    lbg: list[float] = []
+    ubg: list[float] = []
+    for k in range(K):
+        xk, uk = X[:, k], U[:, k]
+        nxt = xk + rb.dt * ca.vertcat(uk[0] * ca.cos(xk[2]), uk[0] * ca.sin(xk[2]), uk[1])
+        g.append(X[:, k + 1] - nxt)
+        lbg += [0.0] * 3
+        ubg += [0.0] * 3
+    for k in range(1, K + 1):
+        p = X[:2, k]
+        for cx, cy, rad in world.obstacles:
+            g.append((p[0] - cx) ** 2 + (p[1] - cy) ** 2)
+            lbg.append((rad + margin + GUARD) ** 2)
+            ubg.append(ca.inf)
+        e = X[:, k] - refs[k]
+        f += ca.sqrt(ca.sumsqr(e) + eps**2)
+    wx0, wx1, wy0, wy1 = world.workspace
+    lbX = np.tile([wx0 + GUARD, wy0 + GUARD, -np.inf], (K + 1, 1))
+    ubX = np.tile([wx1 - GUARD, wy1 - GUARD, np.inf], (K + 1, 1))
+    lbX[0] = ubX[0] = x0
+    lbx = np.concatenate([lbX.ravel(), np.tile(rb.u_lower, K)])
+    ubx = np.concatenate([ubX.ravel(), np.tile(rb.u_upper, K)])
+    ipopt = {
+        "print_level": 0,
+        "sb": "yes",
+        "max_iter": max_iter,
+        "tol": 1e-8,
+        "constr_viol_tol": 1e-9,
+        "mu_strategy": "adaptive",
+        "linear_solver": "mumps",
+    }
+    warm = {
+        **ipopt,
+        "warm_start_init_point": "yes",
+        "warm_start_bound_push": 1e-9,
+        "warm_start_mult_bound_push": 1e-9,
+        "mu_strategy": "monotone",
+        "mu_init": 1e-5,
+    }
+    nlp = {"x": w, "p": eps, "f": f, "g": ca.vertcat(*g)}
+    common = {"print_time": False, "error_on_fail": False}
+    cold = ca.nlpsol("floor", "ipopt", nlp, {**common, "ipopt": ipopt})
+    hot = ca.nlpsol("floor_warm", "ipopt", nlp, {**common, "ipopt": warm})
+    bounds = {"lbx": lbx, "ubx": ubx, "lbg": np.array(lbg), "ubg": np.array(ubg)}
+    return cold, hot, bounds
+
+
+def _initial_guesses(scenario: Scenario, refs: np.ndarray, x0: np.ndarray) -> dict:
+    """``{name: (X (K+1, 3), U (K, 2))}`` for every name in :data:`INITS`."""
+    rb = scenario.robot
+    K = scenario.episode.steps
+    # (a) on the reference, controls from its finite differences
+    Xa = refs.copy()
+    Xa[0] = x0
+    d = np.diff(refs, axis=0)
+    Ua = np.stack([np.hypot(d[:, 0], d[:, 1]) / rb.dt, d[:, 2] / rb.dt], axis=1)
+    Ua = np.clip(Ua, rb.u_lower, rb.u_upper)
+    # (b) noise-free rollout of the proportional controller, heading unwrapped from x0
+    ep = simulate(scenario, SimpleController(scenario), noise=False, steps=K)
+    Xb = ep.states.copy()
+    Xb[:, 2] = np.unwrap(Xb[:, 2])
+    Xb[:, 2] += x0[2] - Xb[0, 2]
+    return {"reference": (Xa, Ua), "simple": (Xb, ep.controls.copy())}
+
+
+def _stage_bounds(bounds: dict, scenario: Scenario, margin: float, scale: float) -> dict:
+    """``bounds`` with the disc constraints of radius ``scale (r_j + m + δ)``."""
+    K = scenario.episode.steps
+    obs = scenario.world.obstacles
+    if not obs or scale == 1.0:
+        return bounds
+    radii = scale * np.array([r + margin + GUARD for _, _, r in obs])
+    lbg = bounds["lbg"].copy()
+    lbg[3 * K :] = np.tile(radii**2, K)
+    return {**bounds, "lbg": lbg}
+
+
+def _solve_path(scenario, margin, cold, hot, bounds, w, path) -> tuple[list[dict], tuple | None]:
+    """Run one continuation path from the guess ``w``.
+
+    Returns the per-stage records and the best full-obstacle stage as
+    ``(rank, controls, scores, stage)`` (None if no stage had the full discs).
+    """
+    K = scenario.episode.steps
+    nX = 3 * (K + 1)
+    stages: list[dict] = []
+    best: tuple | None = None
+    lam: dict = {}
+    for i, (scale, eps) in enumerate(path):
+        solver = cold if i == 0 else hot
+        sol = solver(x0=w, p=eps, **_stage_bounds(bounds, scenario, margin, scale), **lam)
+        stats = solver.stats()
+        w = np.asarray(sol["x"]).ravel()
+        lam = {"lam_x0": sol["lam_x"], "lam_g0": sol["lam_g"]}
+        stage = {
+            "scale": scale,
+            "eps": eps,
+            "status": str(stats.get("return_status", "")),
+            "success": bool(stats.get("success", False)),
+            "iterations": int(stats.get("iter_count", -1)),
+            "objective": float(sol["f"]),
+        }
+        stages.append(stage)
+        if scale != 1.0:
+            continue
+        Xs = w[:nX].reshape(K + 1, 3)
+        xs, us, scores = replay(scenario, w[nX:].reshape(K, 2))
+        d = xs - Xs
+        d[:, 2] = (d[:, 2] + np.pi) % TWO_PI - np.pi
+        stage["tracking_error"] = scores["tracking_error"]
+        stage["collision_steps"] = scores["collision_steps"]
+        stage["replay_gap"] = float(np.max(np.abs(d)))
+        # rank: collision-free first, then the honest replayed score
+        rank = (scores["collision_steps"] > 0, scores["tracking_error"])
+        if best is None or rank < best[0]:
+            best = (rank, us, scores, stage)
+    return stages, best
+
+
+def floor_plan(scenario: Scenario, margin: float = 0.1, max_iter: int = 3000) -> dict:
+    """Solve the floor NLP of ``scenario`` (see the module docstring) and score its replay.
+
+    Every initial guess of :data:`INITS` is run along every continuation path of :data:`PATHS`;
+    the candidate whose replay scores best (collision-free first) wins.
+
+    Returns a dict: the replay's ``tracking_error``, ``position_error``, ``heading_error``,
+    ``min_clearance``, ``collision_steps`` and ``collides``; ``init`` (the winning candidate,
+    ``"<guess>/<path>"``), ``inits`` (per candidate: last IPOPT status, success, iterations,
+    replayed tracking error of its best stage, seconds, and every stage), ``objective`` (the
+    winner's NLP objective), ``replay_gap`` (largest distance between the NLP states and the
+    replay), ``solve_s`` (all solves), ``margin``, ``steps`` and ``controls`` (``(K, 2)`` list,
+    clipped to the bounds).
+    """
+    K = scenario.episode.steps
+    refs = _episode_refs(scenario)
+    x0 = _start_state(scenario, refs[0, 2])
+    t_all = time.perf_counter()
+    cold, hot, bounds = _build(scenario, refs, x0, margin, max_iter)
+    guesses = _initial_guesses(scenario, refs, x0)
+    inits: dict[str, dict] = {}
+    best: tuple | None = None
+    for guess in INITS:
+        Xg, Ug = guesses[guess]
+        w0 = np.clip(np.concatenate([Xg.ravel(), Ug.ravel()]), bounds["lbx"], bounds["ubx"])
+        for pname, path in PATHS.items():
+            if pname == "grow" and not scenario.world.obstacles:
+                continue
+            name = f"{guess}/{pname}"
+            t0 = time.perf_counter()
+            stages, own = _solve_path(scenario, margin, cold, hot, bounds, w0, path)
+            last = stages[-1]
+            inits[name] = {
+                "status": last["status"],
+                "success": last["success"],
+                "iterations": sum(st["iterations"] for st in stages),
+                "tracking_error": own[2]["tracking_error"] if own else math.inf,
+                "collision_steps": own[2]["collision_steps"] if own else -1,
+                "best_eps": own[3]["eps"] if own else None,
+                "seconds": time.perf_counter() - t0,
+                "stages": stages,
+            }
+            if own is not None and (best is None or own[0] < best[0]):
+                best = (own[0], name, own[1], own[2], own[3]["objective"], own[3]["replay_gap"])
+    assert best is not None
+    _, name, us, scores, obj, gap = best
+    return {
+        "tracking_error": scores["tracking_error"],
+        "position_error": scores["position_error"],
+        "heading_error": scores["heading_error"],
+        "min_clearance": scores["min_clearance"],
+        "collision_steps": scores["collision_steps"],
+        "outside_steps": scores.get("outside_steps", 0),
+        "collides": scores["collision_steps"] > 0,
+        "init": name,
+        "inits": inits,
+        "objective": obj,
+        "replay_gap": gap,
+        "solve_s": time.perf_counter() - t_all,
+        "margin": float(margin),
+        "steps": K,
+        "controls": us.tolist(),
+    }
+
+
+def floor_key(scenario: Scenario, margin: float, max_iter: int = 3000) -> str:
+    """SHA-256 of the whole scenario (a table reference by its rows), margin, cap and version."""
+    d = to_dict(scenario)
+    if scenario.reference.kind == "table":
+        d["reference"] = {"kind": "table", "rows": [list(r) for r in scenario.reference.rows]}
+    blob = {"scenario": d, "margin": float(margin), "max_iter": max_iter, "version": FLOOR_VERSION}
+    return hashlib.sha256(
+        json.dumps(blob, sort_keys=True, separators=(",", ":")).encode()
+    ).hexdigest()
+
+
+def floor_cached(
+    scenario: Scenario,
+    margin: float = 0.1,
+    max_iter: int = 3000,
+    force: bool = False,
+    cache_dir: str | Path | None = None,
+) -> dict:
+    """:func:`floor_plan`, computed once per (scenario, margin) and kept as JSON in ``cache_dir``.
+
+    The returned dict has ``cached`` (True when read from disk) and ``key`` besides the fields of
+    :func:`floor_plan`. ``force`` recomputes and overwrites.
+    """
+    key = floor_key(scenario, margin, max_iter)
+    path = Path(cache_dir if cache_dir is not None else FLOOR_DIR) / f"{key}.json"
+    if not force and path.exists():
+        try:
+            data = json.loads(path.read_text())
+            if data.get("floor_version") == FLOOR_VERSION and data.get("key") == key:
+                return {**data["result"], "key": key, "cached": True}
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # unreadable cache entry: recompute
+    result = floor_plan(scenario, margin, max_iter)
+    record = {
+        "floor_version": FLOOR_VERSION,
+        "key": key,
+        "scenario_toml": dumps_toml(scenario),
+        "result": result,
+    }
+    atomic_write_text(path, json.dumps(record, indent=1))
+    return {**result, "key": key, "cached": False}
+
+
+def _merge_rows(rows: list[dict], margin: float, order: tuple[str, ...]) -> list[dict]:
+    """``rows`` plus the other scenarios of an earlier ``floor.json`` of the same margin/version."""
+    path = RESULTS / "floor.json"
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return rows
+    if old.get("margin") != margin or old.get("floor_version") != FLOOR_VERSION:
+        return rows
+    new = {r["scenario"]: r for r in rows}
+    merged = {r["scenario"]: r for r in old.get("scenarios", []) if isinstance(r, dict)}
+    merged.update(new)
+    rank = {n: i for i, n in enumerate(order)}
+    return sorted(merged.values(), key=lambda r: rank.get(r["scenario"], len(rank)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    from gpijax.scenarios import SUITE
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default=",".join(SUITE), help="comma-separated suite names")
+    ap.add_argument("--margin", type=float, default=0.1, help="safety margin from the discs (m)")
+    ap.add_argument("--max-iter", type=int, default=3000)
+    ap.add_argument("--force", action="store_true", help="recompute even if cached")
+    args = ap.parse_args(argv)
+    names = [n for n in args.scenario.split(",") if n]
+    for n in names:
+        if n not in SUITE:
+            ap.error(f"unknown scenario {n!r} (suite: {', '.join(SUITE)})")
+    rows = []
+    for n in names:
+        s = load_scenario(n)
+        t0 = time.perf_counter()
+        r = floor_cached(s, args.margin, args.max_iter, force=args.force)
+        wall = time.perf_counter() - t0
+        inits = ", ".join(
+            f"{k}: {v['tracking_error']:.4g} ({v['status']}, {v['iterations']} it, {v['seconds']:.1f} s)"
+            for k, v in r["inits"].items()
+        )
+        flag = "  COLLIDES" if r["collides"] else ""
+        src = "cached" if r["cached"] else f"{wall:.1f} s"
+        print(f"{n}: floor {r['tracking_error']:.4g} [{src}] inits {inits}{flag}", flush=True)
+        rows.append(
+            {
+                "scenario": n,
+                "tracking_error": r["tracking_error"],
+                "position_error": r["position_error"],
+                "heading_error": r["heading_error"],
+                "min_clearance": r["min_clearance"],
+                "collision_steps": r["collision_steps"],
+                "collides": r["collides"],
+                "init": r["init"],
+                "solve_s": r["solve_s"],
+                "steps": r["steps"],
+                "replay_gap": r["replay_gap"],
+                "inits": {
+                    k: {f: v for f, v in c.items() if f != "stages"} for k, c in r["inits"].items()
+                },
+                "key": r["key"],
+            }
+        )
+    cols = [
+        "scenario",
+        "tracking_error",
+        "position_error",
+        "heading_error",
+        "min_clearance",
+        "collision_steps",
+        "init",
+        "solve_s",
+    ]
+    rows = _merge_rows(rows, args.margin, SUITE)
+    print()
+    print(f"Floor (noise-free whole-episode optimum, margin {args.margin:g} m):\n")
+    print(table(rows, cols))
+    path = write_result(
+        "floor",
+        {"margin": args.margin, "floor_version": FLOOR_VERSION, "scenarios": rows},
+    )
+    print(f"-> {path}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
