@@ -89,3 +89,22 @@ def test_bad_scenario_file_exit_2(tmp_path):
         and "robot.dt must be positive" in r.stderr
         and "Traceback" not in r.stderr
     )
+
+
+def test_scenario_list_and_suite_by_name(capsys):
+    from gpijax.scenarios import SUITE
+
+    assert main(["scenario", "list"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in out] == list(SUITE)
+    assert main(["scenario", "show", "--scenario", "circle-offset"]) == 0
+    s = loads_toml(capsys.readouterr().out)
+    assert s.reference.kind == "circle" and s.episode.start[1] == -1.5
+    assert main(["scenario", "show", "--scenario", "rounded-rect"]) == 0
+    assert loads_toml(capsys.readouterr().out).reference.kind == "table"
+
+
+def test_simulate_prints_controller_statistics(capsys):
+    assert main(["simulate", "--controller", "simple", "--scenario", "far-start"]) == 0
+    out = capsys.readouterr().out
+    assert "outside_steps" in out and "tracking_error" in out

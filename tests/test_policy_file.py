@@ -137,3 +137,14 @@ def test_cli_solve_info_and_errors(solved, tmp_path):
         text=True,
     )
     assert r.returncode == 2 and "another scenario" in r.stderr
+
+
+def test_scenario_hash_leaves_out_the_episode():
+    from gpijax.policy_file import scenario_hash
+    from gpijax.scenario import load_scenario
+
+    base = scenario_hash(load_scenario())
+    moved = load_scenario(overrides=["episode.start=[0.0, 0.0, 1.0]", "episode.steps=50"])
+    assert scenario_hash(moved) == base  # the policy does not depend on the start or length
+    assert scenario_hash(load_scenario(overrides=["cost.q=51"])) != base
+    assert scenario_hash(load_scenario(overrides=["robot.noise_std=[0.05, 0.04, 0.004]"])) != base

@@ -112,3 +112,42 @@ def test_missing_csv(tmp_path):
     p.write_text('[reference]\nkind = "table"\nfile = "nope.csv"\n')
     with pytest.raises(ScenarioError, match="cannot read"):
         load_scenario(p)
+
+
+def test_lissajous_that_does_not_close_is_refused():
+    # b = 2.3 a: the curve is not periodic with T = round(2π/(aΔ)) = 100 (it jumps at the wrap)
+    with pytest.raises(ScenarioError, match="not periodic"):
+        load_scenario(overrides=[f"reference.b={2.3 * 2 * math.pi / 50}"])
+    # an integer ratio closes: b = 2a, and the default b = 3a
+    s = load_scenario(overrides=[f"reference.b={2 * 2 * math.pi / 50}"])
+    ref = s.reference
+    assert ref.wrap_jump(s.robot.dt) < 1e-9
+    np.testing.assert_allclose(
+        ref._at(np.array(s.period * s.robot.dt)), ref._at(np.array(0.0)), atol=1e-9
+    )
+
+
+def test_suite_scenarios_load_by_name_and_are_sound():
+    from gpijax.scenario import scenario_warnings
+    from gpijax.scenarios import SUITE, describe
+
+    assert len(SUITE) >= 7 and SUITE[0] == "default"
+    assert load_scenario("default") == Scenario()
+    for name in SUITE:
+        s = load_scenario(name)
+        assert describe(name)  # every file carries its one-line description
+        assert scenario_warnings(s) == []
+        assert loads_toml(dumps_toml(s)) == s
+
+
+def test_start_inside_an_obstacle_is_a_warning_not_an_error():
+    from gpijax.scenario import scenario_warnings
+
+    s = load_scenario(overrides=["episode.start=[-2.0, -2.0, 0.0]"])
+    (line,) = scenario_warnings(s)
+    assert "inside world.obstacles[0]" in line
+
+
+def test_unknown_scenario_name_is_one_line():
+    with pytest.raises(ScenarioError, match="no suite scenario of that name"):
+        load_scenario("no-such-scenario")
