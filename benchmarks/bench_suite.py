@@ -1,9 +1,10 @@
 """The scenario suite: every controller on every shipped scenario, against each scenario's floor.
 
-    python -m benchmarks.bench_suite [--quick] [--only choose,report]
+    python -m benchmarks.bench_suite [--quick] [--only choose_gpi,choose_cec,report]
 
-- ``choose``: the alternatives behind each default (GPI off-grid handling, CEC safety schemes) on
-  the seeds used for choosing, 0..19 (quick: 0..4), over the whole suite.
+- ``choose_gpi``, ``choose_cec``: the alternatives behind each default (cost, off-grid handling,
+  extent, lookup; CEC safety schemes) on the seeds used for choosing, 0..19 (quick: 0..4), over
+  the whole suite.
 - ``report``: the defaults on the reporting seeds 100..199 (quick: 100..104), one row per scenario
   and controller, with ``tracking_error / floor``; the floor is the best noise-free whole-episode
   plan (:mod:`benchmarks.floor`), computed once and cached.
@@ -20,32 +21,36 @@ import numpy as np
 
 from benchmarks.common import section_main, table
 
-SECTIONS = ("choose", "report")
+SECTIONS = ("choose_gpi", "choose_cec", "report")
 FLOOR_MARGIN = 0.1  # the GPI solve's obstacle margin: plans may pass obstacles at 0.1 m
 
-# Alternatives measured by `choose`; the first entry of each is the package default.
-GPI_VARIANTS = {
-    "extend+guard": {},
-    "extend": {"guard": False},
-    "guard": {"extend": False},
-    "clamp (0.1.0)": {"extend": False, "guard": False},
-    "nearest": {"mode": "nearest"},
+# Alternatives measured by `choose_gpi`: (scenario overrides, solver settings, lookup options).
+# The first entry is the package default; the others change one thing each.
+OLD_COST = ["cost.q=50.0", "cost.qh=0.0", "cost.qn=0.0"]  # the 0.1.0 `tuned` preset
+GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
+    "default": ([], {}, {}),
+    "qn=0 (0.1.0 cost)": (OLD_COST, {}, {}),
+    "qn=0, clamp, no guard (0.1.0)": (OLD_COST, {}, {"extend": False, "guard": False}),
+    "no extension": ([], {}, {"extend": False}),
+    "no guard": ([], {}, {"guard": False}),
+    "extent 0.8": ([], {"extent": 0.8}, {}),
+    "nearest": ([], {}, {"mode": "nearest"}),
 }
-CEC_VARIANTS: dict[str, dict] = {"default": {}}
+CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {"default": ([], {})}
 
 
 def _seeds(section: str, quick: bool) -> range:
-    if section == "choose":
+    if section.startswith("choose"):
         return range(5 if quick else 20)
     return range(100, 105 if quick else 200)
 
 
-def _policy(scenario):
+def _policy(scenario, settings: dict):
     from gpijax.cache import solve_cached
     from gpijax.settings import SolverSettings
 
     t0 = time.perf_counter()
-    tab, _ = solve_cached(scenario, SolverSettings())
+    tab, _ = solve_cached(scenario, SolverSettings(**settings))
     return tab, time.perf_counter() - t0
 
 
@@ -84,21 +89,11 @@ def _row(name: str, controller: str, result: dict, floor: float) -> dict:
     return row
 
 
-def _gpi(scenario, tab, kw: dict):
-    from gpijax.lookup import LookupController
-
-    return lambda: LookupController(tab, **kw)
-
-
-def _cec(scenario, kw: dict):
-    from cec import CECController, CECSettings
-
-    settings = CECSettings(**kw)
-    return lambda: CECController(scenario, settings)
-
-
 def _run_suite(section: str, quick: bool, gpi: dict, cec: dict, baseline: bool) -> list[dict]:
+    """Every controller variant on every suite scenario (floors from the same scenario files)."""
+    from cec import CECController, CECSettings
     from gpijax.controllers import SimpleController
+    from gpijax.lookup import LookupController
     from gpijax.scenario import load_scenario
     from gpijax.scenarios import SUITE
     from gpijax.simulate import run_seeds
@@ -106,22 +101,27 @@ def _run_suite(section: str, quick: bool, gpi: dict, cec: dict, baseline: bool) 
     seeds = _seeds(section, quick)
     rows = []
     for name in SUITE:
-        s = load_scenario(name)
-        floor = _floor(s)
-        tab, solve_s = _policy(s)
-        todo = [(f"gpi {k}", _gpi(s, tab, kw)) for k, kw in gpi.items()]
-        todo += [(f"cec {k}", _cec(s, kw)) for k, kw in cec.items()]
+        floor = _floor(load_scenario(name))
+        todo = []
+        for label, (sets, settings, lookup) in gpi.items():
+            s = load_scenario(name, overrides=sets)
+            tab, solve_s = _policy(s, settings)
+            todo.append((f"gpi {label}", s, lambda tab=tab, kw=lookup: LookupController(tab, **kw)))
+        for label, (sets, kw) in cec.items():
+            s = load_scenario(name, overrides=sets)
+            cs = CECSettings(**kw)
+            todo.append((f"cec {label}", s, lambda s=s, cs=cs: CECController(s, cs)))
         if baseline:
-            todo.append(("baseline", lambda s=s: SimpleController(s)))
-        for label, factory in todo:
+            s = load_scenario(name)
+            todo.append(("baseline", s, lambda s=s: SimpleController(s)))
+        for label, s, factory in todo:
             t0 = time.perf_counter()
             row = _row(name, label, run_seeds(s, factory, seeds), floor)
             rows.append(row)
             print(
-                f"{name:15s} {label:20s} tracking {row['tracking_error']:7.1f} "
+                f"{name:15s} {label:32s} tracking {row['tracking_error']:7.1f} "
                 f"({row['ratio']:.2f}x floor {floor:.1f})  collisions {row['max_collision_steps']} "
-                f"max on {row['seeds_colliding']} seeds  [{time.perf_counter() - t0:.0f} s, "
-                f"policy {solve_s:.1f} s]",
+                f"max on {row['seeds_colliding']} seeds  [{time.perf_counter() - t0:.0f} s]",
                 flush=True,
             )
     return rows
@@ -163,16 +163,29 @@ def summarize_variants(rows: list[dict]) -> list[dict]:
     return out
 
 
-def bench_choose(quick: bool) -> dict:
-    rows = _run_suite("choose", quick, GPI_VARIANTS, CEC_VARIANTS, baseline=False)
+def _choose(section: str, quick: bool, gpi: dict, cec: dict) -> dict:
+    rows = _run_suite(section, quick, gpi, cec, baseline=False)
     summary = summarize_variants(rows)
     print(table(summary, list(summary[0])))
-    return {"seeds": list(_seeds("choose", quick)), "rows": rows, "summary": summary}
+    return {"seeds": list(_seeds(section, quick)), "rows": rows, "summary": summary}
+
+
+def bench_choose_gpi(quick: bool) -> dict:
+    return _choose("choose_gpi", quick, GPI_VARIANTS, {})
+
+
+def bench_choose_cec(quick: bool) -> dict:
+    return _choose("choose_cec", quick, {}, CEC_VARIANTS)
 
 
 def bench_report(quick: bool) -> dict:
-    first = next(iter(GPI_VARIANTS))
-    rows = _run_suite("report", quick, {first: GPI_VARIANTS[first]}, {"default": {}}, baseline=True)
+    rows = _run_suite(
+        "report",
+        quick,
+        {"default": GPI_VARIANTS["default"]},
+        {"default": CEC_VARIANTS["default"]},
+        baseline=True,
+    )
     print(table(rows, COLUMNS))
     summary = summarize_variants(rows)
     print(table(summary, list(summary[0])))

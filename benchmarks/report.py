@@ -96,6 +96,45 @@ def _controller_row(name: str, r: dict, step_ms, offline: str) -> dict:
     }
 
 
+def _suite_sections() -> list[tuple[str, str]]:
+    """The scenario suite: defaults on the reporting seeds, alternatives on the choosing seeds."""
+    from benchmarks.bench_suite import COLUMNS
+
+    out = []
+    report, qr = _load("suite_report")
+    if report:
+        seeds = report["seeds"]
+        body = (
+            f"Seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} per scenario), package defaults. `floor`: the best"
+            " noise-free whole-episode plan with perfect foresight and a 0.1 m obstacle margin"
+            " (`python -m benchmarks.floor`); `ratio` = tracking_error / floor. `max_outside_steps`:"
+            " most steps any seed spent outside the workspace.\n\n"
+            + table(
+                report["rows"], COLUMNS + ["clamped_steps", "stopped_in_margin", "step_ms_median"]
+            )
+            + "\n\nOver the suite:\n\n"
+            + table(report["summary"], list(report["summary"][0]))
+        )
+        out.append(
+            ("Scenario suite: every controller against its scenario's floor" + _tag(qr), body)
+        )
+    for which in ("gpi", "cec"):
+        choose, qch = _load(f"suite_choose_{which}")
+        if not choose:
+            continue
+        seeds = choose["seeds"]
+        body = (
+            f"Seeds {seeds[0]}..{seeds[-1]} of every suite scenario (the seeds defaults are chosen on;"
+            " the suite table above reports on other seeds).\n\n"
+            + table(choose["summary"], list(choose["summary"][0]))
+            + "\n\nPer scenario:\n\n"
+            + table(choose["rows"], COLUMNS + ["clamped_steps", "stopped_in_margin"])
+        )
+        title = f"Choosing the {which.upper()} defaults on the suite" + _tag(qch)
+        out.append((title, body))
+    return out
+
+
 def write_report() -> Path:
     out = ["# Benchmark results", ""]
     first = None
@@ -291,6 +330,7 @@ def write_report() -> Path:
                 + f"\n\nImport of the lookup controller (no JAX): {lat['import']['lookup_import_s_median']:.3f} s",
             )
         )
+    sections[:0] = _suite_sections()
     for title, body in sections:
         out += [f"## {title}", "", body, ""]
     REPORT.write_text("\n".join(out))

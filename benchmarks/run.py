@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from benchmarks import bench_cec, bench_gpi, bench_tools
+from benchmarks import bench_cec, bench_gpi, bench_suite, bench_tools
 from benchmarks.common import table, write_result
 
 
@@ -59,7 +59,13 @@ def main(argv=None) -> int:
         suffix = "_quick" if quick else ""
         print("\n## baseline")
         write_result(f"baseline{suffix}", {"quick": quick, **bench_baseline(quick)})
-        for mod, prefix in ((bench_gpi, "gpi"), (bench_cec, "cec"), (bench_tools, "tools")):
+        modules = (
+            (bench_gpi, "gpi"),
+            (bench_cec, "cec"),
+            (bench_tools, "tools"),
+            (bench_suite, "suite"),
+        )
+        for mod, prefix in modules:
             for name in mod.SECTIONS:
                 print(
                     f"\n## {prefix} {name}{' (quick)' if quick else ''}  [{time.perf_counter() - t0:.0f} s]"

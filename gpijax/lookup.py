@@ -17,9 +17,10 @@ and reads the policy at ``(t, e)``. Modes:
 Off the grid (``|e_x|`` or ``|e_y| > E``) the table knows nothing, so the lookahead does not rely
 on it alone:
 
-- **value extension** (``extend=True``): ``Ṽ(e) = V(clamp e) + (Q_x (e_x² - clamp(e_x)²) +
-  Q_y (e_y² - clamp(e_y)²)) / (1 - γ)``, the excess quadratic error as if it persisted, so the
-  lookahead steers back towards the grid instead of along its flat edge;
+- **value extension** (``extend=True``): ``Ṽ(e) = V(clamp e) + (ℓ_s(e) - ℓ_s(clamp e)) / (1 - γ)``
+  with ``ℓ_s`` the tracking part of the stage cost
+  (:meth:`~gpijax.scenario.Cost.tracking_cost`): the excess cost beyond the grid as if it
+  persisted, so the lookahead steers back towards the grid instead of along its flat edge;
 - **guard** (``guard=True``): ``b(p') = clip((m - d(p')) / m, 0, ∞)`` where ``d`` is the distance
   from the true next position to the nearest obstacle edge or workspace edge and ``m`` the solve's
   obstacle margin, so obstacles and walls are seen everywhere, not only at grid nodes. The robot can
@@ -69,6 +70,7 @@ class LookupController:
         extend: bool = True,
         guard: bool = True,
         guard_margin: float | None = None,
+        refine: int = 1,
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -81,7 +83,7 @@ class LookupController:
         self.world = sc.world
         self.dt = sc.robot.dt
         self.gamma = sc.cost.gamma
-        self.Q = np.asarray(sc.cost.Q, dtype=float)
+        self.cost = sc.cost
         self.obstacle_cost = 1000.0
         solved_margin = 0.0
         try:
@@ -93,8 +95,13 @@ class LookupController:
         if guard_margin is None:
             guard_margin = max(solved_margin, 3.0 * max(sc.robot.noise_std[:2]))
         self.guard_margin = float(guard_margin)
-        R = np.asarray(sc.cost.R)
-        self.stage_u = (table.controls**2) @ R
+        self.R = np.asarray(sc.cost.R, dtype=float)
+        self.stage_u = (table.controls**2) @ self.R
+        self.refine = int(refine)
+        steps = [np.diff(np.unique(table.controls[:, i])) for i in (0, 1)]
+        h = np.array([d.min() if len(d) else 0.0 for d in steps])
+        j = np.arange(-(self.refine - 1), self.refine) / self.refine
+        self._offsets = np.stack(np.meshgrid(j * h[0], j * h[1], indexing="ij"), -1).reshape(-1, 2)
         self.clamped = 0
         self.steps = 0
 
@@ -113,10 +120,9 @@ class LookupController:
         v = np.sum(w * tab.value[t % self.T, ix, iy, ith], axis=-1)
         if self.extend:
             E = g.extent
-            ex, ey = e[..., 0], e[..., 1]
-            excess = self.Q[0] * (ex**2 - np.clip(ex, -E, E) ** 2) + self.Q[1] * (
-                ey**2 - np.clip(ey, -E, E) ** 2
-            )
+            ex, ey, eth = e[..., 0], e[..., 1], e[..., 2]
+            cx, cy = np.clip(ex, -E, E), np.clip(ey, -E, E)
+            excess = self.cost.tracking_cost(ex, ey, eth) - self.cost.tracking_cost(cx, cy, eth)
             v = v + excess / (1.0 - self.gamma)
         return v
 
@@ -144,12 +150,21 @@ class LookupController:
             ix, iy, ith, w = self.grid.multilinear(e)
             u = w @ tab.controls[tab.policy[t, ix, iy, ith]]
         else:
-            nxt = error_step(e[None, :], tab.controls, ref[t], ref[t + 1], self.dt)
-            score = self.stage_u + self.gamma * self.extended_value(t + 1, nxt)
-            if self.guard and self.guard_margin > 0:
-                step = self.dt * tab.controls[:, 0]
-                px = state[0] + step * np.cos(state[2])
-                py = state[1] + step * np.sin(state[2])
-                score = score + self.obstacle_cost * self.barrier(px, py)
-            u = tab.controls[int(np.argmin(score))]
+            u = self._best(t, state, e, tab.controls, self.stage_u)
+            if self.refine > 1:
+                lo, hi = tab.controls.min(axis=0), tab.controls.max(axis=0)
+                cand = np.clip(u + self._offsets, lo, hi)
+                u = self._best(t, state, e, cand, cand**2 @ self.R)
         return float(u[0]), float(u[1])
+
+    def _best(self, t, state, e, controls, stage_u) -> np.ndarray:
+        """The control of ``controls`` minimising the lookahead score ``J(u)``."""
+        ref = self.table.reference
+        nxt = error_step(e[None, :], controls, ref[t], ref[t + 1], self.dt)
+        score = stage_u + self.gamma * self.extended_value(t + 1, nxt)
+        if self.guard and self.guard_margin > 0:
+            step = self.dt * controls[:, 0]
+            px = state[0] + step * np.cos(state[2])
+            py = state[1] + step * np.sin(state[2])
+            score = score + self.obstacle_cost * self.barrier(px, py)
+        return controls[int(np.argmin(score))]

@@ -7,7 +7,8 @@ Stage cost on the grid (seed eq. 13), split as ``ℓ'(t, e, u) = ℓ_s(t, e) + �
 
 .. math::
 
-    ℓ_s(t, e) = p̄ᵀ Q p̄ + q (1 - \cos ē_θ)^2 + c_{obs}\,[r_t + p̄ \notin \mathcal F],
+    ℓ_s(t, e) = \underbrace{p̄ᵀ Q p̄ + q c^2 + 2 q_h c + q_n \sqrt{\lVert p̄ \rVert^2 + 2c}}_{
+        \text{Cost.tracking\_cost}} + c_{obs}\,[r_t + p̄ \notin \mathcal F], \quad c = 1 - \cos ē_θ,
     \qquad ℓ_u(u) = uᵀ R u,
 
 where ``c_obs`` is the prohibitive cost of a node whose position lies inside an obstacle (grown by
@@ -87,7 +88,7 @@ def build_mdp(scenario: Scenario, settings: SolverSettings) -> DiscreteMDP:
     w = control_nodes(rb.w_min, rb.w_max, settings.controls[1])
     ref = scenario.reference_table()
     ex, ey, eth = np.meshgrid(grid.ex, grid.ey, grid.eth, indexing="ij")
-    track = c.Q[0] * ex**2 + c.Q[1] * ey**2 + c.q * (1.0 - np.cos(eth)) ** 2
+    track = c.tracking_cost(ex, ey, eth)
     px = ref[:-1, 0, None, None] + grid.ex[None, :, None]
     py = ref[:-1, 1, None, None] + grid.ey[None, None, :]
     world = scenario.world

@@ -1,6 +1,6 @@
 """The tracking problem as data: robot, world, reference, cost and episode.
 
-Every number of the reference problem (``shared/SCENARIO.md``) is a default here, so
+Every number of the reference problem (``docs/scenario.md``) is a default here, so
 ``Scenario()`` *is* the reference scenario. Scenarios are frozen dataclasses (pure data, no
 behaviour beyond small derived quantities) and round-trip through TOML::
 
@@ -211,20 +211,46 @@ def read_reference_csv(path: str | Path) -> tuple[tuple[float, float, float], ..
 
 @dataclass(frozen=True)
 class Cost:
-    """Stage cost ``ℓ(e, u) = p̄ᵀ diag(Q) p̄ + q (1 - cos ē_θ)² + uᵀ diag(R) u`` with discount γ."""
+    """Stage cost and discount γ (seed eq. 13, plus a heading term that is quadratic near zero).
+
+    .. math::
+
+        ℓ(e, u) = p̄ᵀ \\operatorname{diag}(Q)\\, p̄ + q (1 - \\cos ē_θ)^2
+                  + q_h \\, 2 (1 - \\cos ē_θ) + uᵀ \\operatorname{diag}(R)\\, u
+
+    ``q (1 - cos ē_θ)²`` (the seed's) grows like ``q ē_θ⁴ / 4``: it is flat for small heading
+    errors, which the headline metric counts like position errors. ``q_h 2 (1 - cos ē_θ)`` grows
+    like ``q_h ē_θ²`` (periodic, bounded by ``4 q_h``), so ``q_h = Q`` weighs a radian of heading
+    like a metre of position. The seed preset has ``q_h = 0``.
+    """
 
     preset: str = "tuned"
     Q: tuple[float, float] = (10.0, 10.0)
     q: float = 50.0
     R: tuple[float, float] = (0.5, 0.1)
     gamma: float = 0.9
+    qh: float = 0.0
+    qn: float = 10.0
+
+    def tracking_cost(self, ex, ey, eth, cos=np.cos, sqrt=np.sqrt, eps: float = 0.0):
+        """The state part ``p̄ᵀ Q p̄ + q c² + 2 q_h c + q_n sqrt(‖p̄‖² + 2c + ε²)``, ``c = 1 - cos ē_θ``.
+
+        ``cos`` and ``sqrt`` are those of the array library in use (``numpy``, ``casadi``, ...);
+        ``eps`` smooths the norm at zero for gradient-based solvers.
+        """
+        c = 1.0 - cos(eth)
+        out = self.Q[0] * ex**2 + self.Q[1] * ey**2 + self.q * c**2 + 2.0 * self.qh * c
+        if self.qn:
+            out = out + self.qn * sqrt(ex**2 + ey**2 + 2.0 * c + eps**2)
+        return out
 
 
 COST_PRESETS: dict[str, Cost] = {
     # The design report's hyper-parameters (R penalises speed itself, so the policy lags).
-    "seed": Cost(preset="seed", Q=(3.5, 7.0), q=7000.0, R=(8.0, 0.1), gamma=0.7),
-    # Tracking-oriented weights; see README "Choosing the defaults" for the measurements.
-    "tuned": Cost(preset="tuned", Q=(10.0, 10.0), q=50.0, R=(0.5, 0.1), gamma=0.9),
+    "seed": Cost(preset="seed", Q=(3.5, 7.0), q=7000.0, R=(8.0, 0.1), gamma=0.7, qh=0.0, qn=0.0),
+    # Tracking-oriented weights, with the headline metric's own norm as a term (q_n); see the
+    # README's "Choosing the defaults" for the measurements on the scenario suite.
+    "tuned": Cost(preset="tuned", Q=(10.0, 10.0), q=50.0, R=(0.5, 0.1), gamma=0.9, qh=0.0, qn=10.0),
 }
 
 
@@ -238,7 +264,7 @@ class Episode:
 
 @dataclass(frozen=True)
 class Scenario:
-    """The whole problem. ``Scenario()`` is the reference scenario of SCENARIO.md."""
+    """The whole problem. ``Scenario()`` is the reference scenario (``docs/scenario.md``)."""
 
     robot: Robot = Robot()
     world: World = World()
@@ -413,8 +439,8 @@ def validate(s: Scenario) -> None:
         raise ScenarioError(
             f"reference period is {s.period} steps at dt={r.dt}; it must be at least 2"
         )
-    if min(c.Q) < 0 or min(c.R) < 0 or c.q < 0:
-        raise ScenarioError("cost.Q, cost.q and cost.R must be non-negative")
+    if min(c.Q) < 0 or min(c.R) < 0 or min(c.q, c.qh, c.qn) < 0:
+        raise ScenarioError("cost.Q, cost.q, cost.qh, cost.qn and cost.R must be non-negative")
     if not 0.0 < c.gamma < 1.0:
         raise ScenarioError(f"cost.gamma must lie in (0, 1), got {c.gamma}")
     if e.steps <= 0:

@@ -1,4 +1,4 @@
-"""Scores of one closed-loop episode (SCENARIO.md, "How a run is scored") and seed statistics.
+"""Scores of one closed-loop episode (``docs/scenario.md``, "How a run is scored") and seed statistics.
 
 All scores are sums over the episode's steps k = 1..K of the state *after* each step, against the
 reference of the same step, except ``starter_error``, which reproduces the course starter's loop:

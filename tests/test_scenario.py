@@ -23,7 +23,7 @@ def test_defaults_are_scenario_md():
     assert ref.shape == (101, 3)
     np.testing.assert_allclose(ref[0], [2.0, 0.0, math.pi / 2], atol=1e-12)
     np.testing.assert_allclose(ref[-1], ref[0])
-    # reference passes within 0.198 m of the obstacle at (-2, -2) (fact from SCENARIO.md)
+    # reference passes within 0.198 m of the obstacle at (-2, -2) (fact from docs/scenario.md)
     fine = Scenario().reference.table(0.005)
     assert np.min(np.hypot(fine[:, 0] + 2, fine[:, 1] + 2)) == pytest.approx(0.198, abs=2e-3)
 
