@@ -2,7 +2,10 @@
 
 Robust closed loop: when the solver fails or stops at its iteration limit, the controller returns
 the next control of the previous plan (shifted by one step), else a safe stop ``(v_min, 0)``,
-counts the failure (``failures``) and goes on.
+counts the failure (``failures``) and goes on; a fallback control that would take the robot
+closer to a disc while inside the first-step margin gets ``v = v_min`` (it keeps turning). It also counts the steps it applied a near-zero
+speed inside the first-step margin of a disc (``stopped_in_margin``): with ``v ≥ 0`` a robot parked
+there cannot back away when noise pushes it in, so a good setting keeps this near 0.
 
 Example::
 
@@ -21,8 +24,17 @@ import numpy as np
 from gpijax.dynamics import error_step, tracking_error, wrap_angle
 from gpijax.scenario import Scenario
 
-from .nlp import build_nlp, terminal_interpolant
+from .nlp import (
+    build_nlp,
+    margin_sequence,
+    position_noise_std,
+    stage_bounds,
+    terminal_interpolant,
+)
 from .settings import CECSettings
+
+#: Applied speeds below this (m/s) count as stopped for the ``stopped_in_margin`` statistic.
+STOPPED_SPEED = 0.05
 
 
 class CECController:
@@ -42,12 +54,15 @@ class CECController:
             table = load_policy(policy_file, scenario=scenario)
             value_fn = terminal_interpolant(table.value, table.grid)
         self.solver, self.layout, self.bounds = build_nlp(scenario, settings, value_fn)
+        #: outer margins m_1..m_N of the prediction steps (m)
+        self.margins = margin_sequence(settings, position_noise_std(scenario))
         self.ref = scenario.reference_table()
         self.T = scenario.period
         self.reset()
 
     def reset(self) -> None:
         self.failures = 0
+        self.stopped_in_margin = 0
         self.steps = 0
         self.iterations: list[int] = []
         self._x = None
@@ -89,7 +104,15 @@ class CECController:
     def solve(self, k: int, state) -> tuple[np.ndarray, dict]:
         """Solve the NLP of step ``k`` at ``state``: returns ``(decision vector, stats)``."""
         e0 = tracking_error(np.asarray(state, dtype=float), self.ref[k % self.T])
-        args = dict(x0=self._initial_guess(k, e0), p=self.parameters(k, e0), **self.bounds)
+        lbg, ubg = stage_bounds(self.bounds, self.layout, self.scenario, self.settings, state)
+        args = dict(
+            x0=self._initial_guess(k, e0),
+            p=self.parameters(k, e0),
+            lbx=self.bounds["lbx"],
+            ubx=self.bounds["ubx"],
+            lbg=lbg,
+            ubg=ubg,
+        )
         if self._lam_x is not None and self.settings.warm_start and self.settings.solver == "ipopt":
             args["lam_x0"], args["lam_g0"] = self._lam_x, self._lam_g
         sol = self.solver(**args)
@@ -118,14 +141,42 @@ class CECController:
                 )
             else:
                 u = np.array([self.scenario.robot.v_min, 0.0])
+            u = self._safe_fallback(state, u)
             self._lam_x = self._lam_g = None
         rb = self.scenario.robot
-        return float(np.clip(u[0], rb.v_min, rb.v_max)), float(np.clip(u[1], rb.w_min, rb.w_max))
+        v, w = float(np.clip(u[0], rb.v_min, rb.v_max)), float(np.clip(u[1], rb.w_min, rb.w_max))
+        if v < STOPPED_SPEED and self._clearance(state) < self.margins[0]:
+            self.stopped_in_margin += 1
+        return v, w
+
+    def _safe_fallback(self, state, u) -> np.ndarray:
+        """The fallback control, with ``v = v_min`` if its next position gets closer to a disc
+        than the robot is now while inside the first-step margin (the old plan may not fit the
+        state noise has put the robot in)."""
+        s = np.asarray(state, dtype=float)
+        dt = self.scenario.robot.dt
+        nxt = s[:2] + dt * u[0] * np.array([np.cos(s[2]), np.sin(s[2])])
+        now = self._clearance(s)
+        after = float(self.scenario.world.clearance(nxt[0], nxt[1]))
+        if after < min(now, self.margins[0]):
+            return np.array([self.scenario.robot.v_min, u[1]])
+        return u
+
+    def _clearance(self, state) -> float:
+        """Distance from the robot's position to the nearest disc edge (``inf`` without discs)."""
+        s = np.asarray(state, dtype=float)
+        return float(self.scenario.world.clearance(s[0], s[1]))
 
     def episode_stats(self) -> dict:
-        """Extra scores for the simulator: solver failures and iterations of this episode."""
+        """Extra scores for the simulator: solver failures, iterations and stops of this episode.
+
+        ``stopped_in_margin`` counts the steps whose applied speed is below
+        :data:`STOPPED_SPEED` while the robot's clearance to a disc is below the first-step
+        margin ``m_1`` (``margin`` for a constant margin): parked where noise can push it in.
+        """
         it = [i for i in self.iterations if i >= 0]
         return {
             "solver_failures": int(self.failures),
+            "stopped_in_margin": int(self.stopped_in_margin),
             "solver_iter_mean": float(np.mean(it)) if it else 0.0,
         }

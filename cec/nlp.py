@@ -8,12 +8,63 @@ terminal cost) the time slice of the value function.
 
 .. math::
 
-    \min_{U, E, S}\; \sum_{k=0}^{N-1} γ^k \big[p̄_kᵀ Q p̄_k + q (1 - \cos ē_{θ,k})^2 + u_kᵀ R u_k\big]
-        + γ^N V_f(e_N) + ρ \sum S
+    \min_{U, E, S}\; \sum_{k=0}^{N-1} γ^k \big[p̄_kᵀ Q p̄_k + q (1 - \cos ē_{θ,k})^2 + u_kᵀ R u_k
+        + w_s \sum_j a_j(p_k) \max(0, v_s - v_k)^2\big]
+        + γ w_f \sum_j a_j(p_1) \max(0, -t(θ_1)ᵀ n_j(p_1))^2
+        + γ^N V_f(e_N) + ρ \sum (S + S^2)
 
 subject to ``e_{k+1} = g(e_k, u_k)`` (seed eq. 5-6, noise-free), ``u_lb ≤ u_k ≤ u_ub`` and, for
-k = 1..N and each obstacle j, ``‖p_k - c_j‖² ≥ (r_j + m)² - S_{kj}``, ``S ≥ 0`` (the slack keeps a
-start inside the margin feasible), and ``p_k`` inside the workspace.
+k = 1..N, with ``p_k = ē_k + r_k`` the predicted position and ``c_j, r_j`` the discs:
+
+- **soft outer margin** (tightened with the prediction step, as in stochastic MPC: the noise-free
+  prediction ``k`` steps ahead is off by a random walk of ``k`` steps, std ``σ_p √k`` along any
+  direction, ``σ_p`` the largest position noise std of the robot)::
+
+      m_k = m_0 + κ σ_p √k,      ‖p_k - c_j‖² + S_{kj} ≥ (r_j + m_k)²,   S ≥ 0
+
+  ``m_0`` is ``CECSettings.margin`` and ``κ`` is ``CECSettings.tightening``; ``κ = 0`` is the old
+  constant margin ``m_k = m_0``. The slack keeps a start inside the margin feasible.
+- **hard inner margin** (``CECSettings.hard_margin``, default on), no slack, on the first
+  prediction step only, relative to the current clearance ``d_{0j} = ‖p_0 - c_j‖ - r_j``::
+
+      ‖p_1 - c_j‖ ≥ r_j + \min(h, d_{0j} - σ_p/4),      h = \min(hard_margin, m_1)
+
+  i.e. the next noise-free position never enters the band ``[0, h)`` around a disc, and once noise
+  has pushed the robot into it the next step may not take it (more than ``σ_p/4``) closer. Without
+  it the soft tube invites a perverse trade: from inside, violating ``m_2..m_N`` for many steps
+  costs more slack than cutting deep into ``m_1`` for one step on the fastest way out. Standing
+  still satisfies it (feasible); the ``σ_p/4`` gives a robot facing the disc an interior (with
+  ``d_1 ≥ d_0`` exactly only ``v_0 = 0`` is feasible and IPOPT may call the problem infeasible).
+  Hard on all steps it freezes the robot next to a disc (measured), hence k = 1 only.
+- **workspace** ``[x_0, x_1] × [y_0, y_1]``, hard; with ``CECSettings.wall_margin`` shrunk by the
+  same ``m_k`` and relaxed to the current position ``p_0`` (so standing still is feasible)::
+
+      \min(x_0 + m_k, p_{0,x}) ≤ p_{k,x} ≤ \max(x_1 - m_k, p_{0,x})      (same for y)
+
+  and without it the bare workspace ``x_0 ≤ p_{k,x} ≤ x_1`` (the old constraint).
+
+The **stop cost** (``CECSettings.stop_weight = w_s > 0``) penalises planned speeds below
+``v_s = CECSettings.stop_speed`` at positions ``p_k`` (k = 0..N-1, ``p_0`` the current one) near a
+disc. "Near" is a smooth (C¹) activation over the band ``b = m_N + σ_p`` (the largest margin plus
+one noise std, so that it covers where a plan parks: on the far margin ``m_N``)::
+
+    a_j(p) = 1 - exp(-x²),   x = max(0, r_j + b - ‖p - c_j‖) / σ_p
+
+(0 outside the band, 0.63 one ``σ_p`` inside it, 0.98 two). Why: at ``v = 0`` the predicted
+positions do not depend on the heading, so a plan parked next to a disc, facing it (the reference
+runs through or behind the disc), is a stationary point of the NLP: the robot cannot back away
+(``v ≥ 0``) and noise pushes it in. The stop cost makes plans that wait next to a disc costly, so
+the plan keeps moving (along the disc) where it can; but facing the disc, its pull on ``v`` loses
+against the slack and it has no gradient in the heading: the facing cost handles that case.
+
+The **facing cost** (``CECSettings.face_weight = w_f > 0``) attacks the same deadlock through
+the next heading ``θ_1 = ē_{θ,1} + α_1``: with ``t(θ) = (\cos θ, \sin θ)`` and
+``n_j(p) = (p - c_j)/‖p - c_j‖`` the outward normal, it penalises the inward component of the
+heading at ``p_1`` inside the band. Unlike the stop cost it has a gradient in ``ω_0`` even when
+the plan stands still, so a robot parked next to a disc turns until it can drive away.
+
+All margin-dependent bounds are constraint bounds (``lbg``/``ubg``), set per solve by the
+controller (:func:`stage_bounds`); the rows are listed in :class:`NLPLayout`.
 """
 
 from __future__ import annotations
@@ -30,11 +81,18 @@ from .settings import CECSettings
 
 @dataclass
 class NLPLayout:
-    """Sizes and index ranges of the decision vector and the constraints."""
+    """Sizes and index ranges of the decision vector and the constraints.
+
+    ``hard_rows`` ``(n_obs,)`` and ``wall_rows`` ``(N, 2)`` are the constraint rows whose bounds
+    depend on the current position (the hard inner margin of step 1, the workspace ``p_x, p_y``
+    of steps 1..N); ``hard_rows`` is empty without a hard margin.
+    """
 
     N: int
     n_obs: int
     multiple_shooting: bool
+    hard_rows: np.ndarray | None = None
+    wall_rows: np.ndarray | None = None
 
     @property
     def n_u(self) -> int:
@@ -60,6 +118,23 @@ class NLPLayout:
         return u, e, s
 
 
+#: Inside the hard margin the next position may get this much (× σ_p) closer than the current one:
+#: with ``d_1 ≥ d_0`` exactly, a robot facing the disc has the single feasible speed ``v_0 = 0``,
+#: and IPOPT then may report the problem infeasible.
+HARD_SLACK = 0.25
+
+
+def position_noise_std(scenario: Scenario) -> float:
+    """``σ_p``: the largest standard deviation of the robot's position noise (m per step)."""
+    return float(max(scenario.robot.noise_std[:2]))
+
+
+def margin_sequence(settings: CECSettings, sigma_p: float) -> np.ndarray:
+    """Outer margins ``m_k = margin + κ σ_p √k`` of the prediction steps k = 1..N, shape ``(N,)``."""
+    k = np.arange(1, settings.horizon + 1, dtype=float)
+    return settings.margin + settings.tightening * sigma_p * np.sqrt(k)
+
+
 def _error_step(e, u, r_k, r_k1, alpha_k, dalpha, dt):
     heading = e[2] + alpha_k
     return ca.vertcat(
@@ -67,6 +142,17 @@ def _error_step(e, u, r_k, r_k1, alpha_k, dalpha, dt):
         e[1] + dt * u[0] * ca.sin(heading) + r_k[1] - r_k1[1],
         e[2] + dt * u[1] - dalpha,
     )
+
+
+def _depth(pk, cx, cy, outer: float, sigma_p: float):
+    """How deep ``pk`` lies inside the disc of radius ``outer``, smoothly (C¹) from 0 to 1.
+
+    ``1 - exp(-x²)`` of the depth ``x = max(0, outer - ‖pk - c‖) / σ_p``: 0 outside, 0.63 one
+    ``σ_p`` inside, 0.98 two inside.
+    """
+    dist = ca.sqrt((pk[0] - cx) ** 2 + (pk[1] - cy) ** 2 + 1e-12)
+    x = ca.fmax(0.0, outer - dist) / max(sigma_p, 1e-3)
+    return 1.0 - ca.exp(-(x**2))
 
 
 def terminal_interpolant(value: np.ndarray, grid) -> ca.Function:
@@ -85,12 +171,26 @@ def terminal_interpolant(value: np.ndarray, grid) -> ca.Function:
     return ca.interpolant("V", "linear", axes, v_ext.ravel(order="F"))
 
 
+def hard_margin(settings: CECSettings, sigma_p: float) -> float | None:
+    """The effective hard margin ``h = min(hard_margin, m_1)`` (``None`` without one)."""
+    if settings.hard_margin is None:
+        return None
+    return float(min(settings.hard_margin, margin_sequence(settings, sigma_p)[0]))
+
+
 def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function | None = None):
-    """Build the NLP solver once. Returns ``(solver, layout, bounds)``; parameters as documented above."""
+    """Build the NLP solver once. Returns ``(solver, layout, bounds)``; parameters as documented above.
+
+    ``bounds`` holds the constant bounds; the rows in ``layout.hard_rows`` and ``layout.wall_rows``
+    are placeholders to be set per solve with :func:`stage_bounds`.
+    """
     N = settings.horizon
     dt = scenario.robot.dt
     c = scenario.cost
     obstacles = scenario.world.obstacles
+    sigma_p = position_noise_std(scenario)
+    margins = margin_sequence(settings, sigma_p)
+    band = float(margins[-1]) + sigma_p  # where the stop and facing costs act (ramp over σ_p)
     lay = NLPLayout(N=N, n_obs=len(obstacles), multiple_shooting=settings.shooting == "multiple")
 
     x = ca.SX.sym("x", lay.n_x)
@@ -107,35 +207,61 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     R0, R1 = c.R
     cost = 0
     g, lbg, ubg = [], [], []
+    hard_rows = np.zeros(lay.n_obs if settings.hard_margin is not None else 0, dtype=int)
+    wall_rows = np.zeros((N, 2), dtype=int)
+    n_g = 0
+
+    def add(expr, lo, hi):
+        nonlocal n_g
+        g.append(expr)
+        lbg.extend(lo)
+        ubg.extend(hi)
+        n_g += len(lo)
+        return n_g - len(lo)
+
     e = e0
     Es = [e0]
+    pk = e0[:2] + R_[:, 0]
     for k in range(N):
         u = U[:, k]
-        cost += c.gamma**k * (
+        stage = (
             Q0 * e[0] ** 2
             + Q1 * e[1] ** 2
             + c.q * (1 - ca.cos(e[2])) ** 2
             + R0 * u[0] ** 2
             + R1 * u[1] ** 2
         )
+        if settings.stop_weight > 0:
+            slow = ca.fmax(0.0, settings.stop_speed - u[0]) ** 2
+            for cx, cy, rad in obstacles:
+                depth = _depth(pk, cx, cy, rad + band, sigma_p)
+                stage += settings.stop_weight * depth * slow
+        cost += c.gamma**k * stage
         nxt = _error_step(e, u, R_[:, k], R_[:, k + 1], A_[k], D_[k], dt)
         if lay.multiple_shooting:
             e = x[lay.n_u + 3 * k : lay.n_u + 3 * k + 3]
-            g.append(e - nxt)
-            lbg += [0.0] * 3
-            ubg += [0.0] * 3
+            add(e - nxt, [0.0] * 3, [0.0] * 3)
         else:
             e = nxt
         Es.append(e)
         pk = e[:2] + R_[:, k + 1]
+        if settings.face_weight > 0 and k == 0 and N > 1:
+            th = e[2] + A_[1]  # θ_1, the heading the robot will have after this step
+            face = 0
+            for cx, cy, rad in obstacles:
+                dist = ca.sqrt((pk[0] - cx) ** 2 + (pk[1] - cy) ** 2 + 1e-12)
+                inward = -(ca.cos(th) * (pk[0] - cx) + ca.sin(th) * (pk[1] - cy)) / dist
+                face += _depth(pk, cx, cy, rad + band, sigma_p) * ca.fmax(0.0, inward) ** 2
+            cost += c.gamma * settings.face_weight * face
         for j, (cx, cy, rad) in enumerate(obstacles):
-            g.append((pk[0] - cx) ** 2 + (pk[1] - cy) ** 2 + S[j, k] - (rad + settings.margin) ** 2)
-            lbg.append(0.0)
-            ubg.append(ca.inf)
+            d2 = (pk[0] - cx) ** 2 + (pk[1] - cy) ** 2
+            add(d2 + S[j, k], [(rad + margins[k]) ** 2], [ca.inf])
+            if settings.hard_margin is not None and k == 0:
+                hard_rows[j] = add(d2, [0.0], [ca.inf])  # bound set per solve
         x0, x1, y0, y1 = scenario.world.workspace
-        g.append(pk)
-        lbg += [x0, y0]
-        ubg += [x1, y1]
+        row = add(pk, [x0, y0], [x1, y1])  # shrunk per solve with wall_margin
+        wall_rows[k] = [row, row + 1]
+    lay.hard_rows, lay.wall_rows = hard_rows, wall_rows
     eN = Es[-1]
     if settings.terminal == "quadratic":
         w = settings.terminal_weight
@@ -170,6 +296,34 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
             "ubg": np.array(ubg, dtype=float),
         },
     )
+
+
+def stage_bounds(
+    bounds: dict, layout: NLPLayout, scenario: Scenario, settings: CECSettings, position
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(lbg, ubg)`` of one solve from the robot's current position ``p_0``.
+
+    Sets the hard inner margin rows to ``(r_j + min(h, d_0j - σ_p/4))²`` and, with ``wall_margin``, the
+    workspace rows to the shrunk workspace relaxed to ``p_0`` (see the module docstring).
+    """
+    lbg, ubg = bounds["lbg"].copy(), bounds["ubg"].copy()
+    px, py = float(position[0]), float(position[1])
+    if layout.hard_rows is not None and layout.hard_rows.size:
+        sigma_p = position_noise_std(scenario)
+        slack = HARD_SLACK * sigma_p
+        h = hard_margin(settings, sigma_p)
+        for j, (cx, cy, rad) in enumerate(scenario.world.obstacles):
+            dist = float(np.hypot(px - cx, py - cy))
+            lbg[layout.hard_rows[j]] = max(min(rad + h, dist - slack), 0.0) ** 2
+    if settings.wall_margin and layout.wall_rows is not None:
+        m = margin_sequence(settings, position_noise_std(scenario))
+        x0, x1, y0, y1 = scenario.world.workspace
+        rx, ry = layout.wall_rows[:, 0], layout.wall_rows[:, 1]
+        lbg[rx] = np.minimum(x0 + m, px)
+        ubg[rx] = np.maximum(x1 - m, px)
+        lbg[ry] = np.minimum(y0 + m, py)
+        ubg[ry] = np.maximum(y1 - m, py)
+    return lbg, ubg
 
 
 def solver_options(settings: CECSettings) -> dict:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from gpijax.errors import GpijaxError
@@ -14,13 +15,31 @@ TERMINALS = ("none", "quadratic", "gpi")
 class CECSettings:
     """Receding-horizon certainty-equivalent control.
 
+    The obstacle handling (see :mod:`cec.nlp` for the math) defaults to a margin tightened with
+    the prediction step, ``m_k = margin + tightening · σ_p · √k`` = 0.20 m at k = 1 (5 σ_p of the
+    suite's 0.04 m noise) growing to 0.33 m at k = 10, plus a stop cost, so that the plan never
+    parks next to a disc where noise can push it in (it cannot back away with ``v ≥ 0``).
+    :meth:`legacy` gives the old scheme (a constant soft 0.2 m margin, bare workspace).
+
     Attributes:
         horizon: N, steps predicted.
         solver: ``ipopt`` (default) or ``sqpmethod`` (with ``qrqp``).
         terminal: ``none`` (the seed's), ``quadratic`` (``terminal_weight`` × the stage's state
             weights) or ``gpi`` (a solved GPI value function, from a policy file).
-        margin: safety margin added to each obstacle radius (m): constraints act on noise-free
-            predictions, so noise needs room.
+        margin: ``m_0`` (m), the soft safety margin added to each obstacle radius before the
+            tightening: constraints act on noise-free predictions, so noise needs room.
+        tightening: κ, growth of the margin with the prediction step in units of the position
+            noise std ``σ_p`` (a k-step random walk has std ``σ_p √k``); 0: constant ``margin``.
+        hard_margin: inner margin ``h`` (m) of the first prediction step, enforced without slack
+            and relative to the current clearance (``min(h, d_0 - σ_p/4)``, so always feasible);
+            capped at ``m_1``, so ``inf`` (the default) is ``m_1`` itself; ``None`` for none.
+        wall_margin: keep the predictions ``m_k`` inside the workspace edges (relaxed to the
+            current position); False: the bare workspace (the old constraint).
+        stop_weight: weight ``w_s`` of the stop cost on planned speeds below ``stop_speed`` near
+            a disc (within ``m_N + σ_p`` of its edge); 0 switches it off.
+        stop_speed: ``v_s`` (m/s) of the stop cost.
+        face_weight: weight ``w_f`` of the facing cost on a next heading ``θ_1`` that points into
+            a disc near the robot, so it stays able to drive away (``v ≥ 0``); 0 switches it off.
         slack_weight: penalty ρ on the obstacle-constraint slacks (linear + quadratic).
         shooting: ``multiple`` (errors are decision variables) or ``single``.
         max_iter: solver iteration limit per step.
@@ -31,11 +50,31 @@ class CECSettings:
     solver: str = "ipopt"
     terminal: str = "none"
     terminal_weight: float = 5.0
-    margin: float = 0.2
+    margin: float = 0.14
+    tightening: float = 1.5
+    hard_margin: float | None = math.inf
+    wall_margin: bool = True
+    stop_weight: float = 300.0
+    stop_speed: float = 0.1
+    face_weight: float = 100.0
     slack_weight: float = 1e4
     shooting: str = "multiple"
     max_iter: int = 100
     warm_start: bool = True
+
+    @classmethod
+    def legacy(cls, **overrides) -> CECSettings:
+        """The old obstacle scheme: a constant soft 0.2 m margin only (no hard margin, no stop or
+        facing cost) and the bare workspace."""
+        kw = dict(
+            margin=0.2,
+            tightening=0.0,
+            hard_margin=None,
+            wall_margin=False,
+            stop_weight=0.0,
+            face_weight=0.0,
+        )
+        return cls(**{**kw, **overrides})
 
     def __post_init__(self):
         if self.horizon < 1:
@@ -50,6 +89,18 @@ class CECSettings:
             )
         if self.margin < 0:
             raise GpijaxError(f"--margin must be non-negative, got {self.margin}")
+        if self.tightening < 0:
+            raise GpijaxError(f"tightening must be non-negative, got {self.tightening}")
+        if self.hard_margin is not None and not self.hard_margin >= 0:
+            raise GpijaxError(f"hard_margin must be non-negative, got {self.hard_margin}")
+        if self.stop_weight < 0:
+            raise GpijaxError(f"stop_weight must be non-negative, got {self.stop_weight}")
+        if self.stop_speed <= 0:
+            raise GpijaxError(f"stop_speed must be positive, got {self.stop_speed}")
+        if self.face_weight < 0:
+            raise GpijaxError(f"face_weight must be non-negative, got {self.face_weight}")
+        if self.slack_weight <= 0:
+            raise GpijaxError(f"slack_weight must be positive, got {self.slack_weight}")
         if self.shooting not in ("multiple", "single"):
             raise GpijaxError(f"shooting must be 'multiple' or 'single', got {self.shooting!r}")
         if self.max_iter < 1:

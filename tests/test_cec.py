@@ -2,9 +2,12 @@ import numpy as np
 import pytest
 
 from cec import CECController, CECSettings
-from cec.nlp import terminal_interpolant
+from cec.controller import STOPPED_SPEED
+from cec.nlp import HARD_SLACK, stage_bounds, terminal_interpolant
 from gpijax import Scenario, simulate
 from gpijax.dynamics import error_step, tracking_error
+from gpijax.errors import GpijaxError
+from gpijax.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -30,12 +33,11 @@ def test_one_solve_respects_bounds_and_constraints(scenario):
         np.testing.assert_allclose(np.cos(e[2] - E[i, 2]), 1.0, atol=1e-6)
         np.testing.assert_allclose(e[:2], E[i, :2], atol=1e-6)
         p = e[:2] + ref[i + 1, :2]
+        m = ctrl.margins[i]  # the tightened margin of step i + 1
         for j, (cx, cy, r) in enumerate(scenario.world.obstacles):
-            assert (
-                np.hypot(p[0] - cx, p[1] - cy) ** 2 >= (r + settings.margin) ** 2 - S[i, j] - 1e-6
-            )
+            assert np.hypot(p[0] - cx, p[1] - cy) ** 2 >= (r + m) ** 2 - S[i, j] - 1e-6
         x0, x1, y0, y1 = scenario.world.workspace
-        assert x0 - 1e-6 <= p[0] <= x1 + 1e-6 and y0 - 1e-6 <= p[1] <= y1 + 1e-6
+        assert x0 + m - 1e-6 <= p[0] <= x1 - m + 1e-6 and y0 + m - 1e-6 <= p[1] <= y1 - m + 1e-6
     assert np.all(S >= -1e-8) and S.max() < 1e-4  # feasible start: no slack used
 
 
@@ -112,3 +114,130 @@ def test_other_solver_runs(scenario, solver):
     ctrl = CECController(scenario, CECSettings(horizon=5, solver=solver))
     ep = simulate(scenario, ctrl, noise=False, steps=10)
     assert np.all(np.isfinite(ep.controls))
+
+
+def test_tightened_margins_follow_the_formula(scenario):
+    """m_k = margin + κ σ_p √k, σ_p the position noise std; κ = 0 (legacy) is constant."""
+    ctrl = CECController(scenario, CECSettings(horizon=6, margin=0.1, tightening=2.0))
+    sigma_p = max(scenario.robot.noise_std[:2])
+    np.testing.assert_allclose(ctrl.margins, 0.1 + 2.0 * sigma_p * np.sqrt(np.arange(1, 7)))
+    # the soft obstacle rows of the NLP carry (r_j + m_k)²
+    lbg = ctrl.bounds["lbg"]
+    for m in ctrl.margins:
+        for _, _, r in scenario.world.obstacles:
+            assert np.any(np.isclose(lbg, (r + m) ** 2, rtol=0, atol=1e-12))
+    default = CECController(scenario, CECSettings())
+    assert default.margins[0] == pytest.approx(0.2) and default.margins[-1] > 0.3
+    legacy = CECController(scenario, CECSettings.legacy())
+    np.testing.assert_allclose(legacy.margins, 0.2)
+
+
+def test_stage_bounds_hard_margin_and_walls(scenario):
+    st = CECSettings()
+    ctrl = CECController(scenario, st)
+    lay, m = ctrl.layout, ctrl.margins
+    x0, x1, y0, y1 = scenario.world.workspace
+    sigma_p = max(scenario.robot.noise_std[:2])
+    # far from every disc and wall: the hard rows hold (r + m_1)², the walls shrink by m_k
+    lbg, ubg = stage_bounds(ctrl.bounds, lay, scenario, st, np.array([0.0, 0.0, 0.0]))
+    for j, (_, _, r) in enumerate(scenario.world.obstacles):
+        assert lbg[lay.hard_rows[j]] == pytest.approx((r + m[0]) ** 2)
+    np.testing.assert_allclose(lbg[lay.wall_rows[:, 0]], x0 + m)
+    np.testing.assert_allclose(ubg[lay.wall_rows[:, 1]], y1 - m)
+    # pushed inside the margin of disc 1, or next to the wall x = x1: relaxed to where it is
+    cx, cy, r = scenario.world.obstacles[1]
+    lbg, _ = stage_bounds(ctrl.bounds, lay, scenario, st, np.array([cx, cy - r - 0.05, 0.0]))
+    assert lbg[lay.hard_rows[1]] == pytest.approx((r + 0.05 - HARD_SLACK * sigma_p) ** 2)
+    edge = np.array([x1 - 0.05, 0.0, 0.0])
+    _, ubg = stage_bounds(ctrl.bounds, lay, scenario, st, edge)
+    np.testing.assert_allclose(ubg[lay.wall_rows[:, 0]], x1 - 0.05)
+    # legacy: no hard rows, the bare workspace
+    old = CECController(scenario, CECSettings.legacy())
+    assert old.layout.hard_rows.size == 0
+    _, ubg = stage_bounds(old.bounds, old.layout, scenario, old.settings, edge)
+    np.testing.assert_allclose(ubg[old.layout.wall_rows[:, 0]], x1)
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_start_inside_margin_facing_disc_leaves_it(side):
+    """Started 0.1 m from a disc's edge (inside the 0.2 m margin), facing it, noise-free: the robot
+    turns and drives out, and never gets closer than it started (bar the hard margin's σ_p/4)."""
+    c, r = np.array([1.0, 2.0]), 0.5  # the disc 0.24 m outside the circle-offset reference
+    n = c / np.linalg.norm(c)
+    p = c + side * (r + 0.1) * n  # beyond the disc (side 1) or between it and the reference
+    heading = float(np.arctan2(-side * n[1], -side * n[0]))
+    s = load_scenario("circle-offset", overrides=[f"episode.start=[{p[0]}, {p[1]}, {heading}]"])
+    ctrl = CECController(s, CECSettings())
+    ep = simulate(s, ctrl, noise=False, steps=16)
+    clearance = s.world.clearance(ep.states[:, 0], ep.states[:, 1])
+    assert clearance[-1] >= ctrl.margins[0] - 1e-3
+    assert clearance.min() >= 0.1 - HARD_SLACK * max(s.robot.noise_std[:2]) - 1e-6
+    assert ep.scores["collision_steps"] == 0
+
+
+def test_start_next_to_the_wall_facing_out_stays_inside(scenario):
+    x1 = scenario.world.workspace[1]
+    s = load_scenario(overrides=[f"episode.start=[{x1 - 0.1}, 0.0, 0.0]"])
+    ep = simulate(s, CECController(s, CECSettings()), noise=False, steps=8)
+    assert np.all(ep.states[:, 0] <= x1 - 0.1 + 1e-6)
+    assert ep.scores["collision_steps"] == 0
+
+
+def test_stopped_in_margin_counts_a_hand_made_case(scenario, monkeypatch):
+    """Applied v < STOPPED_SPEED with clearance < m_1 counts; moving or far away does not."""
+    ctrl = CECController(scenario, CECSettings())
+    lay = ctrl.layout
+    speed = {"v": 0.0}
+
+    def fake_solve(k, state):
+        x = np.zeros(lay.n_x)
+        x[0] = speed["v"]
+        sol = {"lam_x": np.zeros(lay.n_x), "lam_g": np.zeros(len(ctrl.bounds["lbg"]))}
+        return x, {"sol": sol, "success": True, "iter_count": 1}
+
+    monkeypatch.setattr(ctrl, "solve", fake_solve)
+    cx, cy, r = scenario.world.obstacles[1]
+    inside = np.array([cx, cy - r - 0.1, 0.0])  # 0.1 m from the edge, m_1 = 0.2 m
+    outside = np.array([cx, cy - r - 1.0, 0.0])
+    ctrl.control(0, inside)  # stopped inside: counts
+    speed["v"] = 0.5 * STOPPED_SPEED
+    ctrl.control(1, inside)  # creeping inside: counts
+    speed["v"] = 0.5
+    ctrl.control(2, inside)  # moving: no
+    speed["v"] = 0.0
+    ctrl.control(3, outside)  # stopped far away: no
+    stats = ctrl.episode_stats()
+    assert stats["stopped_in_margin"] == 2 and stats["solver_failures"] == 0
+    ctrl.reset()
+    assert ctrl.episode_stats()["stopped_in_margin"] == 0
+
+
+def test_failed_solve_does_not_replay_a_plan_into_a_disc(scenario, monkeypatch):
+    """The fallback (the old plan's next control) gets v_min if it would drive towards a disc."""
+    ctrl = CECController(scenario, CECSettings())
+    cx, cy, r = scenario.world.obstacles[1]
+    state = np.array([cx, cy - r - 0.1, np.pi / 2])  # inside the margin, facing the disc
+    ctrl._x = np.zeros(ctrl.layout.n_x)
+    ctrl._x[: ctrl.layout.n_u] = np.tile([1.0, 0.3], ctrl.settings.horizon)  # full speed ahead
+    monkeypatch.setattr(ctrl, "solve", lambda k, s: (np.zeros(ctrl.layout.n_x), {"success": False}))
+    v, w = ctrl.control(0, state)
+    assert v == scenario.robot.v_min and w == pytest.approx(0.3)
+    assert ctrl.failures == 1
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"tightening": -1.0},
+        {"hard_margin": -0.1},
+        {"stop_weight": -1.0},
+        {"stop_speed": 0.0},
+        {"face_weight": -1.0},
+        {"slack_weight": 0.0},
+    ],
+)
+def test_new_settings_are_validated(kw):
+    with pytest.raises(GpijaxError) as info:
+        CECSettings(**kw)
+    msg = str(info.value)
+    assert "\n" not in msg and next(iter(kw)) in msg
