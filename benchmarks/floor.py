@@ -334,8 +334,10 @@ def floor_plan(scenario: Scenario, margin: float = 0.1, max_iter: int = 3000) ->
 
 
 def floor_key(scenario: Scenario, margin: float, max_iter: int = 3000) -> str:
-    """SHA-256 of the whole scenario (a table reference by its rows), margin, cap and version."""
+    """SHA-256 of the scenario without ``[cost]`` (a table reference by its rows), margin, cap and
+    version: the floor minimises the headline metric, whatever the controllers' cost weights."""
     d = to_dict(scenario)
+    d.pop("cost")
     if scenario.reference.kind == "table":
         d["reference"] = {"kind": "table", "rows": [list(r) for r in scenario.reference.rows]}
     blob = {"scenario": d, "margin": float(margin), "max_iter": max_iter, "version": FLOOR_VERSION}

@@ -61,6 +61,8 @@ def test_floor_cache(short, tmp_path):
     assert floor_key(short, 0.2) != a["key"]
     longer = dataclasses.replace(short, episode=dataclasses.replace(short.episode, steps=21))
     assert floor_key(longer, 0.1) != a["key"]
+    # ... but not on the controllers' cost weights: the floor minimises the headline metric
+    assert floor_key(short.with_preset("seed"), 0.1) == a["key"]
 
 
 def test_floor_key_table_rows_not_path():
