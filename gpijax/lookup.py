@@ -25,7 +25,10 @@ on it alone:
   from the true next position to the nearest obstacle edge or workspace edge and ``m`` the solve's
   obstacle margin, so obstacles and walls are seen everywhere, not only at grid nodes. The robot can
   always stop (``v = 0`` keeps ``p' = p``), so a next position outside the margin always exists
-  unless noise has already pushed it in; then the ramp prefers the way out.
+  unless noise has already pushed it in; then the ramp prefers the way out. Off the grid the
+  guard also looks one full-speed step further along the new heading (discs only, weight
+  ``guard_ahead``): the extended value pulls straight at the reference, through any disc in the
+  way, and without this the robot parks at the margin facing the disc, where noise pushes it in.
 
 Steps whose error lies beyond the grid are counted (``clamped``; ``clamped_steps`` in the scores).
 
@@ -61,6 +64,9 @@ class LookupController:
         guard: lookahead only: penalise true next positions near obstacles and walls.
         guard_margin: the guard's margin ``m`` in metres (default: the solve's obstacle margin,
             at least three position-noise standard deviations).
+        refine: lookahead only: also search ``refine``-times finer controls around the best one
+            (1 = the solved control table only).
+        guard_ahead: weight of the guard's second step off the grid (0 switches it off).
     """
 
     def __init__(
@@ -71,11 +77,12 @@ class LookupController:
         guard: bool = True,
         guard_margin: float | None = None,
         refine: int = 1,
+        guard_ahead: float = 0.25,
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.table, self.mode = table, mode
-        self.extend, self.guard = extend, guard
+        self.extend, self.guard, self.guard_ahead = extend, guard, float(guard_ahead)
         self.grid = table.grid
         self.T = table.grid.period
         self.name = f"gpi-{mode}"
@@ -126,11 +133,17 @@ class LookupController:
             v = v + excess / (1.0 - self.gamma)
         return v
 
-    def barrier(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-        """``b(p) = clip((m - d(p)) / m, 0, ∞)``: 0 beyond the margin, 1 at an edge, more inside."""
-        x0, x1, y0, y1 = self.world.workspace
-        d = np.minimum(np.minimum(px - x0, x1 - px), np.minimum(py - y0, y1 - py))
-        d = np.minimum(d, self.world.clearance(px, py))
+    def barrier(self, px: np.ndarray, py: np.ndarray, walls: bool = True) -> np.ndarray:
+        """``b(p) = clip((m - d(p)) / m, 0, ∞)``: 0 beyond the margin, 1 at an edge, more inside.
+
+        ``d`` is the distance to the nearest disc edge, and to the nearest wall with ``walls``.
+        """
+        d = self.world.clearance(px, py)
+        if walls:
+            x0, x1, y0, y1 = self.world.workspace
+            d = np.minimum(
+                d, np.minimum(np.minimum(px - x0, x1 - px), np.minimum(py - y0, y1 - py))
+            )
         m = max(self.guard_margin, 1e-9)
         return np.clip((m - d) / m, 0.0, None)
 
@@ -167,4 +180,13 @@ class LookupController:
             px = state[0] + step * np.cos(state[2])
             py = state[1] + step * np.sin(state[2])
             score = score + self.obstacle_cost * self.barrier(px, py)
+            if self.guard_ahead > 0 and self.grid.outside(e) and self.world.obstacles:
+                # off the grid the value knows no obstacles: look one more full-speed step along
+                # the new heading, so the robot does not park facing a disc it cannot back away
+                # from. Discs only: the workspace is convex, so the pull of the extended value
+                # towards the reference never points through a wall (and corners would trap).
+                th = state[2] + self.dt * controls[:, 1]
+                far = self.dt * self.table.controls[:, 0].max()
+                ahead = self.barrier(px + far * np.cos(th), py + far * np.sin(th), walls=False)
+                score = score + self.guard_ahead * self.obstacle_cost * ahead
         return controls[int(np.argmin(score))]

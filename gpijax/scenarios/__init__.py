@@ -28,6 +28,7 @@ SUITE: tuple[str, ...] = (
     "facing-away",
     "far-start",
     "narrow-passage",
+    "disc-between",
 )
 
 
