@@ -1,19 +1,71 @@
 """The ``gpijax`` command line: a thin layer over the public functions.
 
-Bad input of any kind prints one line ``gpijax: error: ...`` and exits with status 2.
+Bad input of any kind prints one line ``gpijax: error: ...`` and exits with status 2: arguments
+are checked by type and range when parsed, output paths (extension, folder writable, not a
+directory) before any work, sizes before any allocation. Anything else is a bug: it keeps its
+traceback, after a one-line hint.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 
 from . import __version__
 from .errors import GpijaxError
-from .fileio import atomic_write_text
+from .fileio import (
+    ANIMATION_EXTENSIONS,
+    HDF5_EXTENSIONS,
+    PLOT_EXTENSIONS,
+    atomic_write_text,
+    check_output_path,
+)
 
 CONTROLLERS = ("simple", "gpi", "cec")
+MAX_SEEDS = 10_000
+MAX_HORIZON = 1000
+
+
+def _number(lo: float | None = None, hi: float | None = None, lo_open: bool = False):
+    """An argparse type: a finite float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            word = "greater than" if lo_open else "at least"
+            raise argparse.ArgumentTypeError(f"must be {word} {lo:g}, got {text!r}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"must be at most {hi:g}, got {text!r}")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+def _integer(lo: int, hi: int):
+    """An argparse type: a decimal integer in ``[lo, hi]``."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"must be at least {lo}, got {text!r}")
+        if v > hi:
+            raise argparse.ArgumentTypeError(f"must be at most {hi:,}, got {text!r}")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
 
 
 class _Parser(argparse.ArgumentParser):
@@ -41,7 +93,7 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def _add_gpi_args(p: argparse.ArgumentParser) -> None:
-    from .settings import SolverSettings
+    from .settings import MAX_EVAL_SWEEPS, MAX_ITER, SolverSettings
 
     d = SolverSettings()
     p.add_argument("--res", default=d.res_str, help=f"error grid NXxNYxNTH (default {d.res_str})")
@@ -50,7 +102,7 @@ def _add_gpi_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--extent",
-        type=float,
+        type=_number(0.0, lo_open=True),
         default=d.extent,
         help=f"grid half-width E in metres (default {d.extent})",
     )
@@ -62,29 +114,34 @@ def _add_gpi_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--eval-sweeps",
-        type=int,
+        type=_integer(0, MAX_EVAL_SWEEPS),
         default=d.eval_sweeps,
         help="policy-evaluation sweeps per improvement",
     )
     p.add_argument(
-        "--tol", type=float, default=d.tol, help="relative sup-norm Bellman residual tolerance"
+        "--tol",
+        type=_number(0.0, lo_open=True),
+        default=d.tol,
+        help="relative sup-norm Bellman residual tolerance",
     )
-    p.add_argument("--max-iter", type=int, default=d.max_iter, help="maximum improvements")
+    p.add_argument(
+        "--max-iter", type=_integer(1, MAX_ITER), default=d.max_iter, help="maximum improvements"
+    )
     p.add_argument(
         "--obstacle-cost",
-        type=float,
+        type=_number(0.0),
         default=d.obstacle_cost,
         help="stage cost of a node outside the free space",
     )
     p.add_argument(
         "--obstacle-margin",
-        type=float,
+        type=_number(0.0),
         default=d.obstacle_margin,
         help="grow the obstacles by this margin (m) in the stage cost",
     )
     p.add_argument(
         "--max-memory",
-        type=float,
+        type=_number(0.0, lo_open=True),
         default=None,
         metavar="GIB",
         help="refuse to solve when the estimated peak exceeds this (default: available memory)",
@@ -115,7 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run a controller in closed loop and score it")
     sim.add_argument("--controller", choices=CONTROLLERS, default="simple")
     _add_scenario_args(sim)
-    sim.add_argument("--seeds", type=int, default=1, help="run seeds 0..N-1 (default 1)")
+    sim.add_argument(
+        "--seeds", type=_integer(1, MAX_SEEDS), default=1, help="run seeds 0..N-1 (default 1)"
+    )
     sim.add_argument("--json", metavar="OUT", help="write per-seed scores and summary as JSON")
     sim.add_argument("--plot", metavar="OUT.png", help="plot the episode of seed 0")
     sim.add_argument("--animate", metavar="OUT.gif", help="animate the episode of seed 0")
@@ -141,7 +200,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="GPI lookahead: do not check the true next position against obstacles and walls",
     )
     _add_gpi_args(sim)
-    sim.add_argument("--horizon", type=int, default=None, help="CEC: horizon N")
+    sim.add_argument(
+        "--horizon", type=_integer(1, MAX_HORIZON), default=None, help="CEC: horizon N"
+    )
     sim.add_argument("--solver", default="ipopt", help="CEC: NLP solver (ipopt, sqpmethod)")
     sim.add_argument(
         "--terminal",
@@ -150,7 +211,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="CEC: terminal cost",
     )
     sim.add_argument(
-        "--margin", type=float, default=None, help="CEC: obstacle safety margin in metres"
+        "--margin",
+        type=_number(0.0),
+        default=None,
+        help="CEC: obstacle safety margin in metres",
     )
 
     scn = sub.add_parser("scenario", help="show the resolved scenario")
@@ -231,13 +295,32 @@ def make_controller(args, scenario):
     return CECController(scenario, settings, policy_file=args.policy)
 
 
+def _check_outputs(*items) -> None:
+    """``(path, flag, extensions)`` triples: every output is checked before any work starts."""
+    seen = {}
+    for path, flag, exts in items:
+        if path is None:
+            continue
+        check_output_path(path, flag, exts)
+        key = os.path.abspath(path)
+        if key in seen:
+            raise GpijaxError(f"{flag} {path!r}: the same file as {seen[key]}")
+        seen[key] = flag
+
+
 def cmd_simulate(args) -> int:
     from .scenario import dumps_toml
     from .simulate import run_seeds, simulate
 
     if args.seeds < 1:
         raise GpijaxError(f"--seeds must be at least 1, got {args.seeds}")
+    _check_outputs(
+        (args.json, "--json", None),
+        (args.plot, "--plot", PLOT_EXTENSIONS),
+        (args.animate, "--animate", ANIMATION_EXTENSIONS),
+    )
     scenario = _scenario(args)
+    _settings_from_args(args)  # a bad --res or --controls is refused whatever the controller
     ctrl = make_controller(args, scenario)
     result = run_seeds(scenario, ctrl, range(args.seeds))
     _print_table(args.controller, result)
@@ -272,6 +355,7 @@ def cmd_scenario(args) -> int:
 
 
 def cmd_solve(args) -> int:
+    _check_outputs((args.out, "--out", HDF5_EXTENSIONS))
     scenario = _scenario(args)
     settings = _settings_from_args(args)
     from .cache import solve_cached
@@ -284,7 +368,7 @@ def cmd_solve(args) -> int:
         verbose=not args.quiet,
         max_memory_gib=args.max_memory,
     )
-    print(f"policy: {path}")
+    print(f"policy: {path if path is not None else '(not cached, see the warning)'}")
     if args.out:
         print(f"written: {args.out}")
     return 0
@@ -298,9 +382,11 @@ def cmd_info(args) -> int:
 
 
 def cmd_export(args) -> int:
+    _check_outputs((args.out, "--out", HDF5_EXTENSIONS))
+    scenario, settings = _scenario(args), _settings_from_args(args)
     from .mdp_export import export_mdp
 
-    export_mdp(_scenario(args), _settings_from_args(args), args.out)
+    export_mdp(scenario, settings, args.out, max_memory_gib=args.max_memory)
     print(f"written: {args.out}")
     return 0
 
@@ -317,11 +403,23 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return handlers[args.command](args)
     except GpijaxError as exc:
-        print(f"gpijax: error: {exc}", file=sys.stderr)
+        line = " ".join(str(exc).split())  # one line, whatever the message held
+        print(f"gpijax: error: {line}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("gpijax: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `gpijax info f.h5 | head -1`
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), sys.stdout.fileno())
+        return 141
+    except Exception:
+        # not a foreseen failure: a bug. Keep its traceback, after a hint.
+        print(
+            "gpijax: internal error (a bug, not bad input): please report it with the traceback below",
+            file=sys.stderr,
+        )
+        raise
 
 
 if __name__ == "__main__":  # pragma: no cover

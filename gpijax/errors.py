@@ -1,8 +1,8 @@
-"""The one exception type the package raises for bad input.
+"""The exception types the package raises for bad input.
 
-Every user-facing failure (a bad scenario key, a corrupt policy file, a grid too big for memory)
-is a :class:`GpijaxError` whose message is one line naming the culprit. The CLI prints it and
-exits with status 2; library users can catch it.
+Every user-facing failure (a bad scenario key, a corrupt policy file, a grid too big for memory,
+an output path that cannot be written) is a :class:`GpijaxError` whose message is one line
+naming the culprit. The CLI prints it and exits with status 2; library users can catch it.
 """
 
 
@@ -16,3 +16,11 @@ class ScenarioError(GpijaxError):
 
 class PolicyFileError(GpijaxError):
     """A policy file is missing data, corrupt, or was solved for another problem."""
+
+
+class OutputError(GpijaxError):
+    """An output path cannot be written (missing or read-only folder, a directory, a bad extension)."""
+
+
+class LimitError(GpijaxError):
+    """A size is beyond what the package will allocate (period, steps, controls, memory)."""

@@ -1,37 +1,145 @@
 """Atomic file writes: write a temporary file beside the target, then rename it into place.
 
 A reader never sees a half-written file, and an interrupted write leaves the old file (or none).
+A write killed hard (``kill -9``) leaves its temporary file behind; such files (named
+``.NAME.XXXXXXXX[.ext].tmp[.ext]``, older than :data:`STALE_S` seconds) are removed the next time
+the folder is written. Output paths are checked *before* the work starts
+(:func:`check_output_path`), and every OS failure of a write is one :class:`OutputError` line.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import re
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from .errors import OutputError
+
+#: Extensions of the outputs (checked before the work starts).
+PLOT_EXTENSIONS = (".png", ".pdf", ".svg", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff")
+ANIMATION_EXTENSIONS = (".gif",)
+HDF5_EXTENSIONS = (".h5", ".hdf5", ".hdf")
+#: Temporary files older than this (seconds) are taken for leftovers of killed writes.
+STALE_S = 300.0
+#: The temporary-name pattern of :func:`atomic_path` (``mkstemp`` adds 8 characters of [a-z0-9_]).
+_TMP_RE = re.compile(r"^\..+\.[a-z0-9_]{8}(\.[A-Za-z0-9]+)*\.tmp(\.[A-Za-z0-9]+)?$")
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def remove_stale_temps(folder: str | Path, older_than: float = STALE_S) -> list[Path]:
+    """Remove temporary files of killed writes in ``folder``; return those removed."""
+    removed = []
+    now = time.time()
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        if not _TMP_RE.match(entry.name):
+            continue
+        try:
+            if entry.is_file(follow_symlinks=False) and now - entry.stat().st_mtime > older_than:
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+        except OSError:
+            pass  # another process removed or renamed it meanwhile
+    return removed
+
+
+def check_output_path(
+    path: str | Path, flag: str, extensions: tuple[str, ...] | None = None
+) -> Path:
+    """Check, before any work, that ``path`` can be written; raise :class:`OutputError` if not.
+
+    The extension must be one of ``extensions`` (lower case, with the dot; ``None``: any). The
+    target must not be a directory; its nearest existing ancestor must be a directory in which a
+    file can be created (tried for real, so read-only mounts and ``/proc`` are caught, as root too).
+    Missing folders are created by the write itself.
+    """
+    p = Path(path)
+    if str(path) == "" or p.name in ("", ".", ".."):
+        raise OutputError(f"{flag} {str(path)!r}: not a file name")
+    if extensions is not None and p.suffix.lower() not in extensions:
+        got = repr(p.suffix) if p.suffix else "no extension"
+        raise OutputError(f"{flag} {str(path)!r}: {got}, expected one of {', '.join(extensions)}")
+    if p.is_dir():
+        raise OutputError(f"{flag} {str(path)!r}: is a directory")
+    folder = p.parent
+    while not folder.exists():
+        if folder.is_symlink():  # a dangling link
+            raise OutputError(f"{flag} {str(path)!r}: {str(folder)!r} is a broken link")
+        folder = folder.parent
+    if not folder.is_dir():
+        raise OutputError(f"{flag} {str(path)!r}: {str(folder)!r} is not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".gpijax-probe.", suffix=".tmp", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(
+            f"{flag} {str(path)!r}: cannot write in {str(folder)!r}: {_why(exc)}"
+        ) from None
+    return p
+
 
 @contextlib.contextmanager
-def atomic_path(path: str | Path, suffix: str = "") -> Iterator[Path]:
-    """Yield a temporary path in the target's folder; rename it onto ``path`` on success."""
+def atomic_path(path: str | Path, suffix: str = "", ext: str = "") -> Iterator[Path]:
+    """Yield a temporary path in the target's folder; rename it onto ``path`` on success.
+
+    The temporary name is ``.NAME.XXXXXXXX{suffix}.tmp{ext}`` (``ext`` for writers that pick the
+    format from the name). Stale temporaries of killed writes in the folder are removed first.
+    OS failures (read-only folder, disk full, a directory in the way) raise :class:`OutputError`
+    and leave no temporary file.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix + ".tmp", dir=path.parent)
-    os.close(fd)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temps(path.parent)
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{path.name}.", suffix=suffix + ".tmp" + ext, dir=path.parent
+        )
+        os.close(fd)
+    except OSError as exc:
+        raise OutputError(f"cannot write {str(path)!r}: {_why(exc)}") from None
     tmp = Path(tmp)
     try:
-        yield tmp
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file the usual permissions
-        os.replace(tmp, path)
+        try:
+            yield tmp
+        except OSError as exc:
+            if exc.errno in (
+                errno.ENOSPC,
+                errno.EDQUOT,
+                errno.EROFS,
+                errno.EACCES,
+                errno.EPERM,
+                errno.EIO,
+            ):
+                raise OutputError(f"cannot write {str(path)!r}: {_why(exc)}") from None
+            raise
+        try:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(
+                tmp, 0o666 & ~umask
+            )  # mkstemp creates 0600; give the file the usual permissions
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise OutputError(f"cannot write {str(path)!r}: {_why(exc)}") from None
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        with contextlib.suppress(OSError):
+            if tmp.exists():
+                tmp.unlink()
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
     with atomic_path(path) as tmp:
-        tmp.write_text(text)
+        tmp.write_text(text, encoding="utf-8")
     return Path(path)

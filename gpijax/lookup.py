@@ -46,6 +46,7 @@ import json
 import numpy as np
 
 from .dynamics import error_step, tracking_error
+from .errors import GpijaxError
 from .policy_file import PolicyTable, describe_policy_file, load_policy
 
 MODES = ("nearest", "multilinear", "lookahead")
@@ -152,6 +153,8 @@ class LookupController:
         tab = self.table
         ref = tab.reference
         state = np.asarray(state, dtype=float)
+        if state.shape != (3,) or not np.all(np.isfinite(state)):
+            raise GpijaxError(f"state must be 3 finite numbers (x, y, theta), got {state.tolist()}")
         e = tracking_error(state, ref[t])
         self.steps += 1
         if self.grid.outside(e):

@@ -30,7 +30,7 @@ import numpy as np
 
 from .grid import ErrorGrid
 from .scenario import Scenario
-from .settings import SolverSettings
+from .settings import SolverSettings, control_nodes
 from .transitions import AxisSpec
 
 
@@ -74,15 +74,31 @@ class DiscreteMDP:
         return self.axes[0].width * self.axes[1].width * self.axes[2].width
 
 
-def control_nodes(lo: float, hi: float, n: int) -> np.ndarray:
-    """``n`` uniform nodes over ``[lo, hi]`` with the ends included (the midpoint when n = 1)."""
-    return np.array([(lo + hi) / 2.0]) if n == 1 else np.linspace(lo, hi, n)
+__all__ = ["DiscreteMDP", "build_axes", "build_mdp", "control_nodes", "error_grid"]
+
+
+def error_grid(scenario: Scenario, settings: SolverSettings) -> ErrorGrid:
+    """The error grid of a solve (no arrays allocated)."""
+    nx, ny, nth = settings.res
+    return ErrorGrid(nx=nx, ny=ny, nth=nth, extent=settings.extent, period=scenario.period)
+
+
+def build_axes(
+    scenario: Scenario, settings: SolverSettings, grid: ErrorGrid
+) -> tuple[AxisSpec, AxisSpec, AxisSpec]:
+    """The transition axes x, y, θ (static specs, no arrays)."""
+    sx, sy, sth = scenario.robot.noise_std
+    kw = {"model": settings.transition, "quadrature": settings.quadrature}
+    return (
+        AxisSpec(lo=-settings.extent, h=grid.hx, n=grid.nx, sigma=float(sx), periodic=False, **kw),
+        AxisSpec(lo=-settings.extent, h=grid.hy, n=grid.ny, sigma=float(sy), periodic=False, **kw),
+        AxisSpec(lo=-math.pi, h=grid.hth, n=grid.nth, sigma=float(sth), periodic=True, **kw),
+    )
 
 
 def build_mdp(scenario: Scenario, settings: SolverSettings) -> DiscreteMDP:
     """Discretize ``scenario`` on the grid of ``settings``."""
-    nx, ny, nth = settings.res
-    grid = ErrorGrid(nx=nx, ny=ny, nth=nth, extent=settings.extent, period=scenario.period)
+    grid = error_grid(scenario, settings)
     rb, c = scenario.robot, scenario.cost
     v = control_nodes(rb.v_min, rb.v_max, settings.controls[0])
     w = control_nodes(rb.w_min, rb.w_max, settings.controls[1])
@@ -97,13 +113,7 @@ def build_mdp(scenario: Scenario, settings: SolverSettings) -> DiscreteMDP:
     )  # (T, NX, NY)
     stage = track[None] + settings.obstacle_cost * blocked[..., None]
     stage_u = c.R[0] * v[:, None] ** 2 + c.R[1] * w[None, :] ** 2
-    sx, sy, sth = rb.noise_std
-    kw = {"model": settings.transition, "quadrature": settings.quadrature}
-    axes = (
-        AxisSpec(lo=-settings.extent, h=grid.hx, n=nx, sigma=float(sx), periodic=False, **kw),
-        AxisSpec(lo=-settings.extent, h=grid.hy, n=ny, sigma=float(sy), periodic=False, **kw),
-        AxisSpec(lo=-math.pi, h=grid.hth, n=nth, sigma=float(sth), periodic=True, **kw),
-    )
+    axes = build_axes(scenario, settings, grid)
     return DiscreteMDP(
         grid=grid,
         v=v,

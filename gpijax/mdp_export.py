@@ -18,7 +18,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .errors import GpijaxError
+from .errors import LimitError
 from .fileio import atomic_path
 from .scenario import Scenario, dumps_toml
 from .settings import SolverSettings
@@ -30,17 +30,22 @@ def mdp_arrays(scenario: Scenario, settings: SolverSettings) -> dict:
     """The dense-indexed MDP as NumPy arrays (``next_index``, ``prob``, ``stage_cost``, ``gamma``)."""
     import jax.numpy as jnp
 
-    from .mdp import build_mdp
+    from .mdp import build_axes, build_mdp, error_grid
     from .solver import Kernels
 
-    mdp = build_mdp(scenario, settings)
-    g = mdp.grid
-    T, S, U, K = g.period, g.states_per_slice, mdp.n_controls, mdp.K
+    g = error_grid(scenario, settings)  # sizes first, nothing allocated yet
+    axes = build_axes(scenario, settings, g)
+    T, S = g.period, g.states_per_slice
+    U, K = (
+        settings.controls[0] * settings.controls[1],
+        axes[0].width * axes[1].width * axes[2].width,
+    )
     if T * S * U * K > MAX_ENTRIES:
-        raise GpijaxError(
+        raise LimitError(
             f"export-mdp: {T}x{S}x{U}x{K} = {T * S * U * K:,} transition entries exceed the limit of "
             f"{MAX_ENTRIES:,}; use a smaller --res or --controls"
         )
+    mdp = build_mdp(scenario, settings)
     kern = Kernels(mdp)
     nxt = np.zeros((T, S, U, K), np.int32)
     prob = np.zeros((T, S, U, K))
@@ -53,12 +58,18 @@ def mdp_arrays(scenario: Scenario, settings: SolverSettings) -> dict:
     return {"next_index": nxt, "prob": prob, "stage_cost": cost, "gamma": mdp.gamma, "mdp": mdp}
 
 
-def export_mdp(scenario: Scenario, settings: SolverSettings, out: str | Path) -> Path:
+def export_mdp(
+    scenario: Scenario,
+    settings: SolverSettings,
+    out: str | Path,
+    max_memory_gib: float | None = None,
+) -> Path:
     """Write the MDP and the solver's solution to ``out`` (atomically)."""
-    from .solver import solve
+    from .solver import check_memory_for, solve
 
+    check_memory_for(scenario, settings, max_memory_gib)
     arrays = mdp_arrays(scenario, settings)
-    sol = solve(scenario, settings, verbose=False)
+    sol = solve(scenario, settings, verbose=False, max_memory_gib=max_memory_gib)
     mdp = arrays["mdp"]
     T, S = mdp.grid.period, mdp.grid.states_per_slice
     with atomic_path(out, suffix=".h5") as tmp:

@@ -8,7 +8,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import matplotlib
@@ -21,6 +20,8 @@ from matplotlib.patches import Circle as CirclePatch  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from .dynamics import wrap_angle  # noqa: E402
+from .errors import OutputError  # noqa: E402
+from .fileio import ANIMATION_EXTENSIONS, PLOT_EXTENSIONS, atomic_path  # noqa: E402
 from .scenario import Scenario  # noqa: E402
 from .simulate import EpisodeResult  # noqa: E402
 
@@ -42,13 +43,28 @@ def draw_world(ax, scenario: Scenario, reference: bool = True) -> None:
     ax.set_ylabel("y [m]")
 
 
+#: Extensions :func:`plot_episodes` writes, and the format passed to matplotlib for each.
+PLOT_FORMATS = {ext: ext[1:] for ext in PLOT_EXTENSIONS}
+#: Extensions :func:`animate_episode` writes.
+ANIMATION_FORMATS = ANIMATION_EXTENSIONS
+
+
+def _format(path: Path, formats, flag: str) -> str:
+    ext = path.suffix.lower()
+    if ext not in formats:
+        got = repr(path.suffix) if path.suffix else "no extension"
+        raise OutputError(f"{flag} {str(path)!r}: {got}, expected one of {', '.join(formats)}")
+    return ext
+
+
 def _save(fig, path: str | Path) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    fmt = PLOT_FORMATS[_format(path, PLOT_FORMATS, "--plot")]
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=fmt)
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -116,9 +132,10 @@ def animate_episode(
 
     anim = FuncAnimation(fig, update, frames=len(frames), blit=False)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.gif")
-    anim.save(tmp, writer=PillowWriter(fps=fps))
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        ext = _format(path, ANIMATION_FORMATS, "--animate")
+        with atomic_path(path, ext=ext) as tmp:  # Pillow picks the format from the name
+            anim.save(tmp, writer=PillowWriter(fps=fps))
+    finally:
+        plt.close(fig)
     return path

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -77,7 +78,12 @@ def content_hash(scenario: Scenario, settings) -> str:
 
 @dataclass
 class PolicyTable:
-    """A policy as plain arrays, ready for the lookup controller."""
+    """A policy as plain arrays, ready for the lookup controller.
+
+    ``requested`` is the scenario the table was loaded for (``load_policy(..., scenario=...)``):
+    :attr:`scenario` returns it, so a controller takes its parameters from the requested problem,
+    not from the file's text.
+    """
 
     grid: ErrorGrid
     policy: np.ndarray
@@ -85,109 +91,203 @@ class PolicyTable:
     controls: np.ndarray
     reference: np.ndarray
     attrs: dict = field(default_factory=dict)
+    requested: Scenario | None = field(default=None, repr=False, compare=False)
 
     @property
     def scenario(self) -> Scenario:
+        if self.requested is not None:
+            return self.requested
         try:
             return loads_toml(self.attrs["scenario_toml"])
-        except (KeyError, ScenarioError) as exc:
+        except (KeyError, TypeError, ScenarioError) as exc:
             raise PolicyFileError(f"policy file scenario is unreadable: {exc}") from None
 
 
-def write_policy(path: str | Path, solution, scenario: Scenario, settings) -> Path:
-    """Write a :class:`~gpijax.solver.Solution` atomically (temporary file, then rename)."""
+_HISTORY_KEYS = (
+    "residual",
+    "relative_residual",
+    "changed",
+    "eval_sweeps",
+    "improve_s",
+    "elapsed_s",
+)
+
+
+def _policy_contents(solution, scenario: Scenario, settings) -> tuple[dict, dict]:
+    """The datasets and attributes of a policy file, as written (and as served from memory)."""
     mdp = solution.mdp
     g = mdp.grid
-    U = mdp.n_controls
-    pol_dtype = np.int16 if U < np.iinfo(np.int16).max else np.int32
+    pol_dtype = np.int16 if mdp.n_controls < np.iinfo(np.int16).max else np.int32
     hist = solution.history
+    arrays = {
+        "policy": solution.policy.astype(pol_dtype),
+        "value": solution.value.astype(np.float32),
+        "controls": np.asarray(mdp.controls, dtype=np.float64),
+        "grid/ex": g.ex,
+        "grid/ey": g.ey,
+        "grid/eth": g.eth,
+        "reference": np.asarray(mdp.reference, dtype=np.float64),
+    }
+    for key in _HISTORY_KEYS:
+        arrays[f"history/{key}"] = np.array([h.get(key, np.nan) for h in hist], dtype=float)
+    attrs = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "package_version": __version__,
+        "solver_version": SOLVER_VERSION,
+        "content_hash": content_hash(scenario, settings),
+        "scenario_hash": scenario_hash(scenario),
+        "scenario_toml": dumps_toml(scenario),
+        "settings_json": json.dumps(settings.to_dict()),
+        "transition": settings.transition,
+        "extent": float(g.extent),
+        "period": int(g.period),
+        "history_json": json.dumps(hist),
+        "converged": bool(solution.converged),
+        "clamped_fraction": float(solution.clamped_fraction),
+        "timings_json": json.dumps(solution.timings),
+    }
+    return arrays, attrs
+
+
+def table_from_solution(solution, scenario: Scenario, settings) -> PolicyTable:
+    """The :class:`PolicyTable` that :func:`write_policy` then :func:`load_policy` would give."""
+    arrays, attrs = _policy_contents(solution, scenario, settings)
+    return PolicyTable(
+        grid=solution.mdp.grid,
+        policy=arrays["policy"].astype(np.int32),
+        value=arrays["value"],
+        controls=arrays["controls"],
+        reference=arrays["reference"],
+        attrs=attrs,
+        requested=scenario,
+    )
+
+
+def write_policy(path: str | Path, solution, scenario: Scenario, settings) -> Path:
+    """Write a :class:`~gpijax.solver.Solution` atomically (temporary file, then rename).
+
+    Raises :class:`~gpijax.errors.OutputError` when the file cannot be written (nothing is left
+    at ``path`` or beside it then).
+    """
+    arrays, attrs = _policy_contents(solution, scenario, settings)
     with atomic_path(path, suffix=".h5") as tmp:
         with h5py.File(tmp, "w") as f:
-            f.create_dataset(
-                "policy",
-                data=solution.policy.astype(pol_dtype),
-                compression="gzip",
-                compression_opts=4,
-            )
-            f.create_dataset(
-                "value",
-                data=solution.value.astype(np.float32),
-                compression="gzip",
-                compression_opts=4,
-            )
-            f.create_dataset("controls", data=mdp.controls)
-            f.create_dataset("grid/ex", data=g.ex)
-            f.create_dataset("grid/ey", data=g.ey)
-            f.create_dataset("grid/eth", data=g.eth)
-            f.create_dataset("reference", data=mdp.reference)
-            for key in (
-                "residual",
-                "relative_residual",
-                "changed",
-                "eval_sweeps",
-                "improve_s",
-                "elapsed_s",
-            ):
+            for key, data in arrays.items():
+                big = key in ("policy", "value")
                 f.create_dataset(
-                    f"history/{key}", data=np.array([h.get(key, np.nan) for h in hist])
+                    key,
+                    data=data,
+                    **({"compression": "gzip", "compression_opts": 4} if big else {}),
                 )
-            a = f.attrs
-            a["format"] = FORMAT
-            a["format_version"] = FORMAT_VERSION
-            a["package_version"] = __version__
-            a["solver_version"] = SOLVER_VERSION
-            a["content_hash"] = content_hash(scenario, settings)
-            a["scenario_hash"] = scenario_hash(scenario)
-            a["scenario_toml"] = dumps_toml(scenario)
-            a["settings_json"] = json.dumps(settings.to_dict())
-            a["transition"] = settings.transition
-            a["extent"] = float(g.extent)
-            a["period"] = int(g.period)
-            a["history_json"] = json.dumps(hist)
-            a["converged"] = bool(solution.converged)
-            a["clamped_fraction"] = float(solution.clamped_fraction)
-            a["timings_json"] = json.dumps(solution.timings)
+            for key, value in attrs.items():
+                f.attrs[key] = value
     return Path(path)
 
 
 _REQUIRED = ("policy", "value", "controls", "grid/ex", "grid/ey", "grid/eth", "reference")
+#: dtype kinds each dataset may have: integer indices, real floating-point numbers.
+_KINDS = {
+    "policy": ("iu", "an integer array"),
+    "value": ("f", "a real floating-point array"),
+    "controls": ("f", "a real floating-point array"),
+    "grid/ex": ("f", "a real floating-point array"),
+    "grid/ey": ("f", "a real floating-point array"),
+    "grid/eth": ("f", "a real floating-point array"),
+    "reference": ("f", "a real floating-point array"),
+}
+#: JSON attributes and the type each must decode to.
+_JSON_ATTRS = {"settings_json": dict, "history_json": list, "timings_json": dict}
+_RTOL, _ATOL = 1e-9, 1e-9  # float tolerance of the comparisons with the requested problem
+
+
+def _attr(v):
+    if isinstance(v, bytes):
+        return v.decode("utf-8")
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _close(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and bool(np.allclose(a, b, rtol=_RTOL, atol=_ATOL))
 
 
 def load_policy(
-    path: str | Path, scenario: Scenario | None = None, expected_hash: str | None = None
+    path: str | Path,
+    scenario: Scenario | None = None,
+    expected_hash: str | None = None,
+    settings=None,
 ) -> PolicyTable:
     """Read and validate a policy file.
 
+    Every dataset must be a dataset (not a group) of the right dtype kind (``/policy`` integer,
+    the rest real floating point), shape and finite; the JSON attributes must decode.
+
     Args:
         path: the HDF5 file.
-        scenario: if given, the file must have been solved for exactly this scenario.
+        scenario: if given, the file must have been solved for exactly this scenario: its
+            scenario hash, its ``/reference`` (against ``scenario.reference_table()``) and its
+            ``/controls`` (within the robot's bounds) must match, to float tolerance. The
+            returned table then serves this scenario (:attr:`PolicyTable.scenario`).
         expected_hash: if given, the file's content hash must equal it (cache use).
+        settings: if given (with ``scenario``), ``/controls``, the grid and the settings
+            attribute must be those of these :class:`~gpijax.settings.SolverSettings`.
 
     Raises:
-        PolicyFileError: missing datasets, wrong shapes, a truncated or corrupt file, another scenario.
+        PolicyFileError: missing datasets, wrong dtypes, shapes or numbers, a truncated or
+            corrupt file, another scenario or other settings.
     """
     path = Path(path)
     name = str(path)
     if not path.exists():
         raise PolicyFileError(f"{name}: no such file")
+    if path.is_dir():
+        raise PolicyFileError(f"{name}: is a directory, not a policy file")
     try:
         with h5py.File(path, "r") as f:
-            if f.attrs.get("format") != FORMAT:
+            if _attr(f.attrs.get("format")) != FORMAT:
                 raise PolicyFileError(
                     f"{name}: not a gpijax policy file (format attribute missing)"
                 )
+            arrays = {}
             for key in _REQUIRED:
                 if key not in f:
                     raise PolicyFileError(f"{name}: missing dataset /{key}")
-            arrays = {key: f[key][()] for key in _REQUIRED}
-            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+                obj = f[key]
+                if not isinstance(obj, h5py.Dataset):
+                    raise PolicyFileError(
+                        f"{name}: /{key} is a {type(obj).__name__}, not a dataset"
+                    )
+                kinds, what = _KINDS[key]
+                if obj.dtype.kind not in kinds:
+                    raise PolicyFileError(f"{name}: /{key} has dtype {obj.dtype}, expected {what}")
+                arrays[key] = obj[()]
+            attrs = {k: _attr(v) for k, v in f.attrs.items()}
     except PolicyFileError:
         raise
-    except (OSError, KeyError, ValueError) as exc:
-        raise PolicyFileError(
-            f"{name}: unreadable HDF5 (truncated or corrupt): {str(exc).splitlines()[0]}"
-        ) from None
+    except UnicodeDecodeError:
+        raise PolicyFileError(f"{name}: an attribute is not UTF-8 text") from None
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+        msg = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise PolicyFileError(f"{name}: unreadable HDF5 (truncated or corrupt): {msg}") from None
+    for key, want in _JSON_ATTRS.items():
+        if key in attrs:
+            try:
+                ok = isinstance(json.loads(attrs[key]), want)
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise PolicyFileError(f"{name}: attribute {key} is not a JSON {want.__name__}")
+    for key in _REQUIRED:
+        if key != "policy" and not np.all(np.isfinite(arrays[key])):
+            raise PolicyFileError(f"{name}: /{key} holds non-finite numbers")
     ex, ey, eth = arrays["grid/ex"], arrays["grid/ey"], arrays["grid/eth"]
+    for key, axis, least in (("ex", ex, 2), ("ey", ey, 2), ("eth", eth, 3)):
+        if axis.ndim != 1 or len(axis) < least:
+            raise PolicyFileError(
+                f"{name}: /grid/{key} has shape {axis.shape}, expected ({'N' * 1},) with N >= {least}"
+            )
     ref, pol, val, ctl = arrays["reference"], arrays["policy"], arrays["value"], arrays["controls"]
     if ref.ndim != 2 or ref.shape[1] != 3 or len(ref) < 3:
         raise PolicyFileError(f"{name}: /reference has shape {ref.shape}, expected (T + 1, 3)")
@@ -199,34 +299,104 @@ def load_policy(
         )
     if val.shape != shape:
         raise PolicyFileError(f"{name}: /value has shape {val.shape}, expected {shape}")
-    if ctl.ndim != 2 or ctl.shape[1] != 2:
+    if ctl.ndim != 2 or ctl.shape[1] != 2 or len(ctl) < 1:
         raise PolicyFileError(f"{name}: /controls has shape {ctl.shape}, expected (U, 2)")
     if pol.size and (pol.min() < 0 or pol.max() >= len(ctl)):
         raise PolicyFileError(f"{name}: /policy holds control indices outside 0..{len(ctl) - 1}")
-    if not np.all(np.isfinite(val)):
-        raise PolicyFileError(f"{name}: /value holds non-finite numbers")
     extent = float(ex[-1])
+    if not extent > 0:
+        raise PolicyFileError(f"{name}: grid axes are not the uniform axes gpijax writes")
     grid = ErrorGrid(nx=len(ex), ny=len(ey), nth=len(eth), extent=extent, period=T)
     if not (np.allclose(ex, grid.ex) and np.allclose(ey, grid.ey) and np.allclose(eth, grid.eth)):
         raise PolicyFileError(f"{name}: grid axes are not the uniform axes gpijax writes")
     if expected_hash is not None and attrs.get("content_hash") != expected_hash:
         raise PolicyFileError(f"{name}: content hash does not match the requested solve")
-    if scenario is not None and attrs.get("scenario_hash") != scenario_hash(scenario):
-        raise PolicyFileError(
-            f"{name}: policy was solved for another scenario than the one asked for "
-            "(compare `gpijax info` with `gpijax scenario show`)"
-        )
+    if scenario is not None:
+        _check_against(name, scenario, settings, grid, ref, ctl, attrs)
     return PolicyTable(
-        grid=grid, policy=pol.astype(np.int32), value=val, controls=ctl, reference=ref, attrs=attrs
+        grid=grid,
+        policy=pol.astype(np.int32),
+        value=val,
+        controls=ctl.astype(np.float64),
+        reference=ref.astype(np.float64),
+        attrs=attrs,
+        requested=scenario,
     )
+
+
+def _check_against(name, scenario, settings, grid, ref, ctl, attrs) -> None:
+    """The file must have been solved for ``scenario`` (and ``settings``, when given)."""
+    hint = "(compare `gpijax info` with `gpijax scenario show`)"
+    if attrs.get("scenario_hash") != scenario_hash(scenario):
+        raise PolicyFileError(
+            f"{name}: policy was solved for another scenario than the one asked for {hint}"
+        )
+    want = scenario.reference_table()
+    if not _close(ref, want):
+        what = (
+            f"{len(ref) - 1} steps, not {len(want) - 1}"
+            if ref.shape != want.shape
+            else (f"off by up to {float(np.max(np.abs(ref - want))):.3g}")
+        )
+        raise PolicyFileError(
+            f"{name}: /reference is not the requested scenario's reference ({what}) {hint}"
+        )
+    rb = scenario.robot
+    lo, hi = np.array([rb.v_min, rb.w_min]), np.array([rb.v_max, rb.w_max])
+    slack = _ATOL + _RTOL * np.maximum(np.abs(lo), np.abs(hi))
+    if np.any(ctl < lo - slack) or np.any(ctl > hi + slack):
+        raise PolicyFileError(
+            f"{name}: /controls lie outside the requested robot's bounds "
+            f"v in [{rb.v_min:g}, {rb.v_max:g}], w in [{rb.w_min:g}, {rb.w_max:g}]"
+        )
+    from .settings import control_table
+
+    try:
+        solved = json.loads(attrs.get("settings_json", "null"))
+    except (TypeError, ValueError):
+        solved = None
+    if settings is not None:
+        counts, whose = tuple(settings.controls), "the requested settings"
+    else:  # the file's own control counts, over the requested robot's bounds
+        counts = tuple(solved.get("controls", ())) if isinstance(solved, dict) else ()
+        whose = "the file's settings"
+    if len(counts) == 2 and all(isinstance(n, int) and n >= 1 for n in counts):
+        if not _close(ctl, control_table(rb, counts)):
+            raise PolicyFileError(
+                f"{name}: /controls are not the {counts[0]}x{counts[1]} control table of {whose} "
+                "over the requested robot's bounds"
+            )
+    if settings is None:
+        return
+    if (grid.nx, grid.ny, grid.nth) != tuple(settings.res) or not math.isclose(
+        grid.extent, settings.extent, rel_tol=_RTOL, abs_tol=_ATOL
+    ):
+        raise PolicyFileError(
+            f"{name}: grid {grid.nx}x{grid.ny}x{grid.nth} over ±{grid.extent:g} m is not the requested "
+            f"{settings.res_str} over ±{settings.extent:g} m"
+        )
+    if solved != json.loads(json.dumps(settings.to_dict())):
+        raise PolicyFileError(
+            f"{name}: solver settings (cost, transition, ...) differ from the requested ones"
+        )
+
+
+def _num(v) -> float:
+    """A number from an attribute for display (NaN where it is not one)."""
+    if isinstance(v, bool):
+        return float(v)
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def describe_policy_file(path: str | Path) -> str:
     """Human-readable summary of a policy file (``gpijax info``)."""
-    p = load_policy(path)
+    p = load_policy(path)  # validates the JSON attributes too
     g, a = p.grid, p.attrs
     settings = json.loads(a.get("settings_json", "{}"))
-    hist = json.loads(a.get("history_json", "[]"))
+    hist = [h for h in json.loads(a.get("history_json", "[]")) if isinstance(h, dict)]
     lines = [
         f"{path}",
         f"  format        {a.get('format')} v{a.get('format_version')}, gpijax {a.get('package_version')}",
@@ -237,17 +407,18 @@ def describe_policy_file(path: str | Path) -> str:
         f"  transition    {a.get('transition')}",
         f"  settings      {json.dumps(settings)}",
         f"  converged     {bool(a.get('converged'))} after {len(hist)} improvements, "
-        f"{sum(h.get('eval_sweeps', 0) for h in hist)} evaluation sweeps",
+        f"{sum(_num(h.get('eval_sweeps')) for h in hist):g} evaluation sweeps",
     ]
     if hist:
         lines.append(
-            f"  residual      {hist[-1]['residual']:.4g} (relative {hist[-1].get('relative_residual', 0):.2e})"
+            f"  residual      {_num(hist[-1].get('residual')):.4g} "
+            f"(relative {_num(hist[-1].get('relative_residual')):.2e})"
         )
     timings = json.loads(a.get("timings_json", "{}"))
     if timings:
-        lines.append(f"  solve time    {timings.get('total', 0):.1f} s")
+        lines.append(f"  solve time    {_num(timings.get('total')):.1f} s")
     lines.append(
-        f"  clamped       {100 * float(a.get('clamped_fraction', 0)):.2f}% of pairs at the grid edge"
+        f"  clamped       {100 * _num(a.get('clamped_fraction')):.2f}% of pairs at the grid edge"
     )
     lines.append(f"  value         min {p.value.min():.4g}, max {p.value.max():.4g}")
     sc = p.scenario

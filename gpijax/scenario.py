@@ -38,6 +38,24 @@ TWO_PI = 2.0 * math.pi
 #: Largest gap (m + rad) a Lissajous may have between its last and first point: 1 mm is far below
 #: the motion noise, so a curve within it is periodic for every purpose here.
 WRAP_TOL = 1e-3
+#: Longest reference period (steps) and episode (steps) accepted: beyond them a table alone
+#: would take gigabytes.
+MAX_PERIOD = 100_000
+MAX_STEPS = 1_000_000
+
+
+def _read_text(path: Path, what: str) -> str:
+    """The file's text as UTF-8 (a leading byte-order mark is dropped); one-line errors."""
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"cannot read {what} {str(path)!r}: {exc.strerror}") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            f"{what} {str(path)!r} is not UTF-8 text (byte {exc.start}: {data[exc.start : exc.start + 1]!r})"
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -175,10 +193,9 @@ def _wrap(a):
 def read_reference_csv(path: str | Path) -> tuple[tuple[float, float, float], ...]:
     """Read ``x, y, theta`` rows; ``#`` comments and one header line ``x,y,theta`` are allowed."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(f"reference.file: cannot read {str(path)!r}: {exc.strerror}") from None
+    if path.is_dir():
+        raise ScenarioError(f"reference.file: {str(path)!r} is a directory")
+    text = _read_text(path, "reference.file")
     rows = []
     for lineno, raw in enumerate(csv.reader(text.splitlines()), start=1):
         cells = [c.strip() for c in raw]
@@ -199,6 +216,8 @@ def read_reference_csv(path: str | Path) -> tuple[tuple[float, float, float], ..
         if not all(math.isfinite(v) for v in vals):
             raise ScenarioError(f"{path.name} line {lineno}: non-finite value")
         rows.append(vals)
+        if len(rows) > MAX_PERIOD:
+            raise ScenarioError(f"{path.name}: more than {MAX_PERIOD:,} rows (the period limit)")
     if len(rows) < 2:
         raise ScenarioError(
             f"{path.name}: a reference table needs at least 2 rows, got {len(rows)}"
@@ -286,7 +305,7 @@ class Scenario:
         return self.reference_table()[np.asarray(k) % self.period]
 
     def with_preset(self, name: str) -> Scenario:
-        if name not in COST_PRESETS:
+        if not isinstance(name, str) or name not in COST_PRESETS:
             raise ScenarioError(
                 f"cost.preset: unknown preset {name!r} (choose from {', '.join(COST_PRESETS)})"
             )
@@ -364,7 +383,7 @@ def from_dict(data: dict, base: Scenario | None = None, root: Path | None = None
         base_part = parts[name]
         if name == "cost" and isinstance(values, dict) and "preset" in values:
             preset = values["preset"]
-            if preset not in COST_PRESETS:
+            if not isinstance(preset, str) or preset not in COST_PRESETS:
                 raise ScenarioError(
                     f"cost.preset: unknown preset {preset!r} (choose from {', '.join(COST_PRESETS)})"
                 )
@@ -377,7 +396,7 @@ def from_dict(data: dict, base: Scenario | None = None, root: Path | None = None
             raise ScenarioError("reference must be a table")
         ref = dict(ref)
         kind = ref.pop("kind", reference.kind)
-        if kind not in REFERENCE_KINDS:
+        if not isinstance(kind, str) or kind not in REFERENCE_KINDS:
             raise ScenarioError(
                 f"reference.kind: unknown kind {kind!r} (choose from {', '.join(REFERENCE_KINDS)})"
             )
@@ -393,6 +412,25 @@ def from_dict(data: dict, base: Scenario | None = None, root: Path | None = None
     scenario = Scenario(reference=reference, **parts)
     validate(scenario)
     return scenario
+
+
+def _check_period(s: Scenario) -> None:
+    """Refuse a period beyond :data:`MAX_PERIOD` before anything computes or allocates it."""
+    ref, dt = s.reference, s.robot.dt
+    with np.errstate(over="ignore"):
+        if isinstance(ref, Lissajous):
+            raw = TWO_PI / np.float64(ref.a * dt) if ref.a * dt > 0 else math.inf
+            what = f"2π/(reference.a·robot.dt) with reference.a={ref.a:g}"
+        elif isinstance(ref, Circle):
+            raw = ref.period_s / np.float64(dt)
+            what = f"reference.period_s/robot.dt with reference.period_s={ref.period_s:g}"
+        else:
+            raw, what = float(len(ref.rows)), "the rows of reference.file"
+    if not math.isfinite(raw) or raw > MAX_PERIOD:
+        raise ScenarioError(
+            f"reference period {what}, robot.dt={dt:g}: {float(raw):.3g} steps exceeds the limit "
+            f"of {MAX_PERIOD:,} steps"
+        )
 
 
 def validate(s: Scenario) -> None:
@@ -421,6 +459,12 @@ def validate(s: Scenario) -> None:
     ref = s.reference
     if isinstance(ref, Lissajous) and ref.a <= 0:
         raise ScenarioError(f"reference.a must be positive (it sets the period), got {ref.a}")
+    if isinstance(ref, Circle):
+        if ref.period_s <= 0:
+            raise ScenarioError(f"reference.period_s must be positive, got {ref.period_s}")
+        if ref.radius <= 0:
+            raise ScenarioError(f"reference.radius must be positive, got {ref.radius}")
+    _check_period(s)
     if isinstance(ref, Lissajous) and s.period >= 2:
         jump = ref.wrap_jump(r.dt)
         if jump > WRAP_TOL:
@@ -430,11 +474,6 @@ def validate(s: Scenario) -> None:
                 f"(position and heading jump by {jump:.3g} m + rad at the wrap): a·T·dt and b·T·dt must be multiples of 2π, "
                 f"e.g. a = 2π/({T}·dt) and b an integer multiple of a"
             )
-    if isinstance(ref, Circle):
-        if ref.period_s <= 0:
-            raise ScenarioError(f"reference.period_s must be positive, got {ref.period_s}")
-        if ref.radius <= 0:
-            raise ScenarioError(f"reference.radius must be positive, got {ref.radius}")
     if s.period < 2:
         raise ScenarioError(
             f"reference period is {s.period} steps at dt={r.dt}; it must be at least 2"
@@ -445,6 +484,8 @@ def validate(s: Scenario) -> None:
         raise ScenarioError(f"cost.gamma must lie in (0, 1), got {c.gamma}")
     if e.steps <= 0:
         raise ScenarioError(f"episode.steps must be positive, got {e.steps}")
+    if e.steps > MAX_STEPS:
+        raise ScenarioError(f"episode.steps {e.steps:,} exceeds the limit of {MAX_STEPS:,}")
     sx, sy, _ = e.start
     if not (x0 <= sx <= x1 and y0 <= sy <= y1):
         raise ScenarioError(f"episode.start ({sx}, {sy}) is outside the workspace")
@@ -538,6 +579,20 @@ def parse_override(text: str) -> dict:
     return {parts[0]: {parts[1]: parsed}}
 
 
+def merge_overrides(items) -> dict:
+    """Merge ``--set`` items into one nested dict (a later item wins on the same key).
+
+    The scenario is then validated once with all of them applied, so overrides that only make
+    sense together (``robot.v_min`` above the old ``v_max`` with a new ``v_max``, or
+    ``reference.kind="table"`` with its ``reference.file``) are accepted in any order.
+    """
+    merged: dict = {}
+    for item in items:
+        for section, values in parse_override(item).items():
+            merged.setdefault(section, {}).update(values)
+    return merged
+
+
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
     """A scenario file path, or the file of a suite scenario named ``name_or_path``."""
     from .scenarios import SUITE, suite_path
@@ -565,16 +620,15 @@ def load_scenario(
     s = Scenario()
     if path is not None:
         p = resolve_scenario_path(path)
-        try:
-            text = p.read_text()
-        except OSError as exc:
-            raise ScenarioError(f"cannot read scenario file {str(p)!r}: {exc.strerror}") from None
+        if p.is_dir():
+            raise ScenarioError(f"scenario file {str(p)!r} is a directory")
+        text = _read_text(p, "scenario file")
         try:
             s = loads_toml(text, root=p.parent)
         except ScenarioError as exc:
             raise ScenarioError(f"{p.name}: {exc}") from None
     if preset is not None:
         s = s.with_preset(preset)
-    for item in overrides:
-        s = from_dict(parse_override(item), base=s)
+    if overrides:
+        s = from_dict(merge_overrides(overrides), base=s)
     return s

@@ -4,26 +4,52 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass
 
-from .errors import GpijaxError
+import numpy as np
+
+from .errors import GpijaxError, LimitError
 
 TRANSITIONS = ("interp", "gaussian")
+#: Most nodes along one axis of the error grid.
+MAX_AXIS_NODES = 1000
+#: Most controls ``NV * NW`` (the improvement unrolls a loop over them: compile time grows with it).
+MAX_CONTROLS = 1024
+#: Upper bounds of the iteration counts.
+MAX_ITER = 100_000
+MAX_EVAL_SWEEPS = 100_000
+
+_RES_RE = re.compile(r"[0-9]+(?:x[0-9]+)*")
 
 
 def parse_res(text: str, n: int, flag: str) -> tuple[int, ...]:
-    """``'21x21x40'`` → ``(21, 21, 40)``; a one-line error naming ``flag`` otherwise."""
-    parts = str(text).lower().split("x")
-    try:
-        vals = tuple(int(p) for p in parts)
-    except ValueError:
-        vals = ()
-    if len(vals) != n:
+    """``'21x21x40'`` → ``(21, 21, 40)``; a one-line error naming ``flag`` otherwise.
+
+    Accepted: ``n`` unsigned decimal integers joined by ``x``; surrounding whitespace and an
+    upper-case ``X`` are accepted (``' 7X7X8 '`` is ``7x7x8``). Refused: signs (``7x7x+8``),
+    inner spaces (``7 x7x8``), underscores, other separators and empty parts.
+    """
+    norm = str(text).strip().lower()
+    if not _RES_RE.fullmatch(norm) or norm.count("x") != n - 1:
         shape = "x".join(["N"] * n)
         raise GpijaxError(
             f"{flag} {text!r}: expected {n} integers as {shape}, e.g. {'x'.join(['11'] * n)}"
         )
-    return vals
+    return tuple(int(p) for p in norm.split("x"))
+
+
+def control_nodes(lo: float, hi: float, n: int) -> np.ndarray:
+    """``n`` uniform nodes over ``[lo, hi]`` with the ends included (the midpoint when n = 1)."""
+    return np.array([(lo + hi) / 2.0]) if n == 1 else np.linspace(lo, hi, n)
+
+
+def control_table(robot, controls: tuple[int, int]) -> np.ndarray:
+    """``(NV * NW, 2)`` table of ``(v, ω)`` over the robot's bounds, row ``iv * NW + iw``."""
+    v = control_nodes(robot.v_min, robot.v_max, controls[0])
+    w = control_nodes(robot.w_min, robot.w_max, controls[1])
+    vv, ww = np.meshgrid(v, w, indexing="ij")
+    return np.stack([vv.ravel(), ww.ravel()], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -59,7 +85,22 @@ class SolverSettings:
     quadrature: int = 3
 
     def __post_init__(self):
+        for flag, vals in (("--res", self.res), ("--controls", self.controls)):
+            if any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) for v in vals):
+                raise GpijaxError(f"{flag}: node counts must be integers, got {vals}")
+        for name in ("eval_sweeps", "max_iter", "quadrature"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise GpijaxError(f"{name} must be an integer, got {v!r}")
         nx, ny, nth = self.res
+        if max(self.res) > MAX_AXIS_NODES:
+            raise LimitError(f"--res {self.res_str}: at most {MAX_AXIS_NODES} nodes per axis")
+        nv, nw = self.controls
+        if min(self.controls) >= 1 and nv * nw > MAX_CONTROLS:
+            raise LimitError(
+                f"--controls {self.controls_str}: {nv * nw:,} controls exceed the limit of "
+                f"{MAX_CONTROLS} (NV x NW)"
+            )
         if nx < 2 or ny < 2:
             raise GpijaxError(f"--res: NX and NY must be at least 2, got {nx}x{ny}")
         if nth < 3:
@@ -74,10 +115,16 @@ class SolverSettings:
             )
         if self.eval_sweeps < 0:
             raise GpijaxError(f"--eval-sweeps must be non-negative, got {self.eval_sweeps}")
-        if not self.tol > 0:
-            raise GpijaxError(f"--tol must be positive, got {self.tol}")
+        if self.eval_sweeps > MAX_EVAL_SWEEPS:
+            raise LimitError(
+                f"--eval-sweeps {self.eval_sweeps} exceeds the limit of {MAX_EVAL_SWEEPS}"
+            )
+        if not (0.0 < self.tol < 1.0):
+            raise GpijaxError(f"--tol must lie in (0, 1) (a relative residual), got {self.tol}")
         if self.max_iter < 1:
             raise GpijaxError(f"--max-iter must be at least 1, got {self.max_iter}")
+        if self.max_iter > MAX_ITER:
+            raise LimitError(f"--max-iter {self.max_iter} exceeds the limit of {MAX_ITER}")
         if not (self.obstacle_cost >= 0 and math.isfinite(self.obstacle_cost)):
             raise GpijaxError(
                 f"--obstacle-cost must be a non-negative number, got {self.obstacle_cost}"

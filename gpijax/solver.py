@@ -27,6 +27,7 @@ Example::
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -35,8 +36,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .errors import GpijaxError
-from .mdp import DiscreteMDP, build_mdp
+from .errors import GpijaxError, LimitError
+from .mdp import DiscreteMDP, build_axes, build_mdp, error_grid
 from .scenario import Scenario
 from .settings import SolverSettings
 from .transitions import axis_rows, dense_rows, product_rows
@@ -218,16 +219,28 @@ class Kernels:
 # ----------------------------------------------------------------------------- memory
 
 
-def estimate_memory(mdp: DiscreteMDP, batch: int = 2) -> int:
-    """Estimated peak bytes of a solve: policy tables, value arrays and per-slice temporaries."""
-    g = mdp.grid
-    n, K, U = g.n_states, mdp.K, mdp.n_controls
-    tables = n * K * 8 + n * K * 4  # index + probability, plus the gathered values of a sweep
-    values = 8 * n * 4  # V, T V, ℓ_π, policy, copies across the loop
-    slab = g.states_per_slice * U * 4  # one slice's Q for every control
+def _estimate(n_states: int, states_per_slice: int, K: int, U: int, batch: int = 2) -> int:
+    tables = n_states * K * 8 + n_states * K * 4  # index + probability, plus the gathered values
+    values = 8 * n_states * 4  # V, T V, ℓ_π, policy, copies across the loop
+    slab = states_per_slice * U * 4  # one slice's Q for every control
     temps = batch * 4 * slab
     base = 450 * 1024**2  # JAX runtime and compiled code
     return int(tables + values + temps + base)
+
+
+def estimate_memory(mdp: DiscreteMDP, batch: int = 2) -> int:
+    """Estimated peak bytes of a solve: policy tables, value arrays and per-slice temporaries."""
+    g = mdp.grid
+    return _estimate(g.n_states, g.states_per_slice, mdp.K, mdp.n_controls, batch)
+
+
+def estimate_memory_for(scenario: Scenario, settings: SolverSettings, batch: int = 2) -> int:
+    """:func:`estimate_memory` of the MDP that ``(scenario, settings)`` would build, allocating nothing."""
+    g = error_grid(scenario, settings)
+    axes = build_axes(scenario, settings, g)
+    K = axes[0].width * axes[1].width * axes[2].width
+    U = settings.controls[0] * settings.controls[1]
+    return _estimate(g.n_states, g.states_per_slice, K, U, batch)
 
 
 def available_memory() -> int:
@@ -237,22 +250,47 @@ def available_memory() -> int:
             for line in f:
                 if line.startswith("MemAvailable:"):
                     return int(line.split()[1]) * 1024
-    except OSError:
+    except (OSError, ValueError, IndexError):
         pass
     return 4 * GIB
 
 
-def check_memory(mdp: DiscreteMDP, max_memory_gib: float | None = None) -> int:
-    """Raise :class:`GpijaxError` if the estimated peak exceeds the limit; return the estimate."""
-    need = estimate_memory(mdp)
-    limit = max_memory_gib * GIB if max_memory_gib is not None else available_memory()
+def memory_limit(max_memory_gib: float | None = None) -> float:
+    """The limit in bytes: ``max_memory_gib`` (a positive finite number) or the available memory."""
+    if max_memory_gib is None:
+        return float(available_memory())
+    if isinstance(max_memory_gib, bool) or not isinstance(max_memory_gib, (int, float)):
+        raise GpijaxError(f"--max-memory must be a number of GiB, got {max_memory_gib!r}")
+    if not (math.isfinite(max_memory_gib) and max_memory_gib > 0):
+        raise GpijaxError(f"--max-memory must be a positive number of GiB, got {max_memory_gib}")
+    return float(max_memory_gib) * GIB
+
+
+def _refuse(need: int, limit: float, nx, ny, nth, T, nv, nw) -> None:
     if need > limit:
-        g = mdp.grid
-        raise GpijaxError(
-            f"estimated peak memory {need / GIB:.1f} GiB for {g.nx}x{g.ny}x{g.nth} x T={g.period} "
-            f"with {len(mdp.v)}x{len(mdp.w)} controls exceeds the limit of {limit / GIB:.1f} GiB; "
+        raise LimitError(
+            f"estimated peak memory {need / GIB:.1f} GiB for {nx}x{ny}x{nth} x T={T} "
+            f"with {nv}x{nw} controls exceeds the limit of {limit / GIB:.1f} GiB; "
             "lower --res or --controls, or raise --max-memory"
         )
+
+
+def check_memory(mdp: DiscreteMDP, max_memory_gib: float | None = None) -> int:
+    """Raise :class:`GpijaxError` if the estimated peak exceeds the limit; return the estimate."""
+    limit = memory_limit(max_memory_gib)
+    need = estimate_memory(mdp)
+    g = mdp.grid
+    _refuse(need, limit, g.nx, g.ny, g.nth, g.period, len(mdp.v), len(mdp.w))
+    return need
+
+
+def check_memory_for(
+    scenario: Scenario, settings: SolverSettings, max_memory_gib: float | None = None
+) -> int:
+    """:func:`check_memory` before anything is allocated (from the scenario and settings alone)."""
+    limit = memory_limit(max_memory_gib)
+    need = estimate_memory_for(scenario, settings)
+    _refuse(need, limit, *settings.res, scenario.period, *settings.controls)
     return need
 
 
@@ -298,8 +336,8 @@ def solve(
         :class:`Solution`.
     """
     t_start = time.perf_counter()
+    need = check_memory_for(scenario, settings, max_memory_gib)  # before any allocation
     mdp = build_mdp(scenario, settings)
-    need = check_memory(mdp, max_memory_gib)
     g = mdp.grid
     prog = _Progress(verbose, settings.tol, settings.max_iter)
     prog.line(

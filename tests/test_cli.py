@@ -65,7 +65,7 @@ def test_scenario_show_round_trips(tmp_path):
     [
         (["simulate", "--seeds", "x"], "--seeds"),
         (["simulate", "--controller", "magic"], "--controller"),
-        (["simulate", "--seeds", "0"], "--seeds must be at least 1"),
+        (["simulate", "--seeds", "0"], "--seeds: must be at least 1"),
         (["scenario", "show", "--scenario", "/nonexistent.toml"], "cannot read scenario file"),
         (["scenario", "show", "--set", "cost.zz=1"], "unknown key 'cost.zz'"),
         (["solve", "--res", "21x21"], "--res"),

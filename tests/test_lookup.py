@@ -107,7 +107,9 @@ def test_off_grid_state_steers_back_and_guard_sees_obstacles(policy):
     # an obstacle right ahead: the guard keeps the true next position outside the margin
     obst = (float(state[0] + 0.55), float(state[1]), 0.25)
     s2 = dataclasses.replace(s, world=dataclasses.replace(s.world, obstacles=(obst,)))
-    tab2 = dataclasses.replace(tab, attrs={**tab.attrs, "scenario_toml": dumps_toml(s2)})
+    tab2 = dataclasses.replace(
+        tab, attrs={**tab.attrs, "scenario_toml": dumps_toml(s2)}, requested=s2
+    )
     guarded = LookupController(tab2, "lookahead")
     v, w = guarded.control(0, state)
     nxt = state[:2] + s.robot.dt * v * np.array([np.cos(state[2]), np.sin(state[2])])
@@ -116,3 +118,24 @@ def test_off_grid_state_steers_back_and_guard_sees_obstacles(policy):
     v0, _ = unguarded.control(0, state)
     nxt0 = state[:2] + s.robot.dt * v0 * np.array([1.0, 0.0])
     assert s2.world.clearance(*nxt0) < guarded.guard_margin  # the test would fail without it
+
+
+def test_off_grid_robot_does_not_park_facing_a_disc():
+    """`disc-between`: the straight way back to the reference runs through a disc. Without the
+    look-ahead part of the guard the robot stops at the margin facing the disc (where noise would
+    push it in); with it, it turns away and goes round, noise-free, never stopping next to it."""
+    from gpijax.scenario import load_scenario
+    from gpijax.simulate import simulate
+
+    s = load_scenario("disc-between", overrides=["episode.steps=60"])
+    tab, _ = solve_cached(s, SolverSettings(res=(11, 11, 20), controls=(6, 11)))
+
+    def parked(ctrl):
+        ep = simulate(s, ctrl, noise=False)
+        clr = s.world.clearance(ep.states[:-1, 0], ep.states[:-1, 1])
+        return int(np.sum((ep.controls[:, 0] < 0.05) & (clr < 0.2))), ep.scores
+
+    n_default, sc = parked(LookupController(tab))
+    n_myopic, _ = parked(LookupController(tab, guard_ahead=0.0))
+    assert n_default == 0 and sc["collision_steps"] == 0 and sc["min_clearance"] > 0.1
+    assert n_myopic > 0  # the case the look-ahead exists for
