@@ -33,6 +33,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "qn=0, clamp, no guard (0.1.0)": (OLD_COST, {}, {"extend": False, "guard": False}),
     "no extension": ([], {}, {"extend": False}),
     "no guard": ([], {}, {"guard": False}),
+    "guard without look-ahead": ([], {}, {"guard_ahead": 0.0}),
     "extent 0.8": ([], {"extent": 0.8}, {}),
     "nearest": ([], {}, {"mode": "nearest"}),
 }
