@@ -1,5 +1,10 @@
 """The CEC controller: solve the horizon-N NLP every step, apply the first control.
 
+Where the reference enters a disc's margin within the horizon it also solves the NLP from detour guesses
+left and right of the disc(s) (only the side the warm-started plan does not already take, when
+it clearly passes all of them on one side), and applies the cheapest plan (:meth:`CECController.detour_guess`; see :mod:`cec.nlp`): a disc centred on the path is a
+symmetric local minimum that a warm start alone never leaves.
+
 Robust closed loop: when the solver fails or stops at its iteration limit, the controller returns
 the next control of the previous plan (shifted by one step), else a safe stop ``(v_min, 0)``,
 counts the failure (``failures``) and goes on; a fallback control that would take the robot
@@ -101,19 +106,98 @@ class CECController:
         e = np.tile(e0, self.settings.horizon) if lay.multiple_shooting else np.zeros(0)
         return np.concatenate([u, e, np.zeros(lay.n_s)])
 
-    def solve(self, k: int, state) -> tuple[np.ndarray, dict]:
-        """Solve the NLP of step ``k`` at ``state``: returns ``(decision vector, stats)``."""
+    def crossed_discs(self, k: int) -> list[int]:
+        """Discs whose margin ``r_j + m_i`` the reference ``r_{k+i}`` enters for some i = 1..N."""
+        N = self.settings.horizon
+        r = self.ref[(k + np.arange(1, N + 1)) % self.T, :2]
+        out = []
+        for j, (cx, cy, rad) in enumerate(self.scenario.world.obstacles):
+            if np.any(np.hypot(r[:, 0] - cx, r[:, 1] - cy) < rad + self.margins):
+                out.append(j)
+        return out
+
+    def plan_side(self, k: int, x: np.ndarray, discs: list[int]) -> float:
+        """The side (+1 left, -1 right of the reference) on which plan ``x`` passes all of
+        ``discs``, or 0 if it passes them on different sides or not clearly on one."""
+        e = self.layout.split(x)[1]
+        if e is None:
+            return 0.0
+        N = self.settings.horizon
+        ref = self.ref[(k + np.arange(1, N + 1)) % self.T]
+        p = e[:, :2] + ref[:, :2]
+        sides = set()
+        for j in discs:
+            cx, cy, rad = self.scenario.world.obstacles[j]
+            i = int(np.argmin(np.hypot(p[:, 0] - cx, p[:, 1] - cy)))
+            nu = np.array([-np.sin(ref[i, 2]), np.cos(ref[i, 2])])
+            lateral = float((p[i] - [cx, cy]) @ nu)
+            sides.add(float(np.sign(lateral)) if abs(lateral) >= rad else 0.0)
+        return sides.pop() if len(sides) == 1 else 0.0
+
+    def detour_guess(self, k: int, state, side: float) -> np.ndarray:
+        """An initial guess that follows the reference but passes every disc on side ``side``.
+
+        The reference points ``r_i`` inside ``r_j + m_i + σ_p`` of a disc are moved onto that
+        circle, keeping their along-track coordinate ``a = (r_i - c_j)ᵀ t_i`` and taking the
+        lateral one ``side · sqrt(R² - a²)`` along the reference's left normal ``ν_i``
+        (``side = +1`` left, ``-1`` right); controls and errors follow from the points.
+        """
+        s = np.asarray(state, dtype=float)
+        N, T, dt = self.settings.horizon, self.T, self.scenario.robot.dt
+        rb = self.scenario.robot
+        sigma_p = position_noise_std(self.scenario)
+        ref = self.ref[(k + np.arange(N + 1)) % T]
+        pts = ref[1:, :2].copy()
+        for i in range(N):
+            t = np.array([np.cos(ref[i + 1, 2]), np.sin(ref[i + 1, 2])])
+            nu = np.array([-t[1], t[0]])
+            for cx, cy, rad in self.scenario.world.obstacles:
+                c = np.array([cx, cy])
+                big = rad + self.margins[i] + sigma_p
+                d = pts[i] - c
+                if np.hypot(*d) < big:
+                    a = float(np.clip(d @ t, -big, big))
+                    pts[i] = c + a * t + side * np.sqrt(big**2 - a**2) * nu
+        P = np.vstack([s[:2], pts])
+        seg = np.diff(P, axis=0)
+        v = np.clip(np.hypot(seg[:, 0], seg[:, 1]) / dt, rb.v_min, rb.v_max)
+        th = np.concatenate([[s[2]], np.arctan2(seg[1:, 1], seg[1:, 0])])
+        th = np.concatenate([th, th[-1:]])  # θ_0..θ_N
+        w = np.clip(wrap_angle(np.diff(th)) / dt, rb.w_min, rb.w_max)[:N]
+        u = np.stack([v, w], axis=1)
+        parts = [u.ravel()]
+        if self.layout.multiple_shooting:
+            e2, prev = [], float(wrap_angle(s[2] - ref[0, 2]))
+            for i in range(1, N + 1):
+                prev = prev + float(wrap_angle(th[i] - ref[i, 2] - prev))
+                e2.append(prev)
+            e = np.column_stack([pts - ref[1:, :2], e2])
+            parts.append(e.ravel())
+        parts.append(np.zeros(self.layout.n_s))
+        return np.concatenate(parts)
+
+    def solve(self, k: int, state, x0=None) -> tuple[np.ndarray, dict]:
+        """Solve the NLP of step ``k`` at ``state``: returns ``(decision vector, stats)``.
+
+        ``x0``: an initial guess (then no multipliers are passed); default: the warm start.
+        """
         e0 = tracking_error(np.asarray(state, dtype=float), self.ref[k % self.T])
         lbg, ubg = stage_bounds(self.bounds, self.layout, self.scenario, self.settings, state)
+        warm = x0 is None
         args = dict(
-            x0=self._initial_guess(k, e0),
+            x0=self._initial_guess(k, e0) if warm else x0,
             p=self.parameters(k, e0),
             lbx=self.bounds["lbx"],
             ubx=self.bounds["ubx"],
             lbg=lbg,
             ubg=ubg,
         )
-        if self._lam_x is not None and self.settings.warm_start and self.settings.solver == "ipopt":
+        if (
+            warm
+            and self._lam_x is not None
+            and self.settings.warm_start
+            and self.settings.solver == "ipopt"
+        ):
             args["lam_x0"], args["lam_g0"] = self._lam_x, self._lam_g
         sol = self.solver(**args)
         stats = self.solver.stats()
@@ -123,9 +207,22 @@ class CECController:
     def control(self, k: int, state) -> tuple[float, float]:
         self.steps += 1
         x, stats = self.solve(k, state)
+        iters = int(stats.get("iter_count", -1))
+        crossed = self.crossed_discs(k) if self.settings.detour else []
+        if crossed:
+            best = self._objective(x, stats)
+            taken = self.plan_side(k, x, crossed) if np.isfinite(best) else 0.0
+            for side in [sd for sd in (1.0, -1.0) if sd != taken]:
+                xs, st = self.solve(k, state, x0=self.detour_guess(k, state, side))
+                iters += max(int(st.get("iter_count", 0)), 0)
+                f = self._objective(xs, st)
+                if f < best and (
+                    not np.isfinite(best) or f < best - self.settings.detour_hysteresis * abs(best)
+                ):
+                    x, stats, best = xs, st, f
         self.last_stats = stats
-        self.iterations.append(int(stats.get("iter_count", -1)))
-        if stats.get("success", False) and np.all(np.isfinite(x)):
+        self.iterations.append(iters)
+        if self._ok(x, stats):
             sol = stats["sol"]
             self._x = x
             self._lam_x = np.asarray(sol["lam_x"]).ravel()
@@ -148,6 +245,17 @@ class CECController:
         if v < STOPPED_SPEED and self._clearance(state) < self.margins[0]:
             self.stopped_in_margin += 1
         return v, w
+
+    @staticmethod
+    def _ok(x, stats) -> bool:
+        return bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
+
+    @classmethod
+    def _objective(cls, x, stats) -> float:
+        """The NLP objective of a successful solve, else ``inf``."""
+        if not cls._ok(x, stats):
+            return np.inf
+        return float(stats.get("sol", {}).get("f", np.inf))
 
     def _safe_fallback(self, state, u) -> np.ndarray:
         """The fallback control, with ``v = v_min`` if its next position gets closer to a disc

@@ -8,10 +8,23 @@ terminal cost) the time slice of the value function.
 
 .. math::
 
-    \min_{U, E, S}\; \sum_{k=0}^{N-1} γ^k \big[p̄_kᵀ Q p̄_k + q (1 - \cos ē_{θ,k})^2 + u_kᵀ R u_k
+    \min_{U, E, S}\; \sum_{k=0}^{N-1} γ^k \big[ℓ_e(e_k) + u_kᵀ R u_k
         + w_s \sum_j a_j(p_k) \max(0, v_s - v_k)^2\big]
         + γ w_f \sum_j a_j(p_1) \max(0, -t(θ_1)ᵀ n_j(p_1))^2
         + γ^N V_f(e_N) + ρ \sum (S + S^2)
+
+with the scenario's own state cost (:meth:`gpijax.scenario.Cost.tracking_cost`, the same stage
+cost the GPI solver minimises), ``c_k = 1 - cos ē_{θ,k}``::
+
+    ℓ_e(e) = p̄ᵀ Q p̄ + q c² + 2 q_h c + q_n sqrt(‖p̄‖² + 2 c + ε²)
+
+The last term is a pseudo-Huber of the headline metric's norm ``sqrt(‖p̄‖² + ē_θ²)`` (``2c ≈ ē_θ²``):
+linear in the error far out, so it pulls small errors to zero much harder than the quadratic
+``Q`` alone; ``ε = CECSettings.norm_eps`` makes it C² at ``e = 0`` for IPOPT (its curvature there
+is ``q_n / ε``; the default ``ε = 0.1`` m, about two steps' noise, because ``ε = 0.01`` made
+the NLP stiff: more IPOPT failures and iterations, and no better tracking). ``CECSettings.norm_weight`` replaces ``q_n`` for the CEC only (``None``: the
+scenario's). ``V_f`` is ``0`` (``terminal="none"``), ``terminal_weight · ℓ_e(e_N)``
+(``"quadratic"``) or the GPI value function (``"gpi"``).
 
 subject to ``e_{k+1} = g(e_k, u_k)`` (seed eq. 5-6, noise-free), ``u_lb ≤ u_k ≤ u_ub`` and, for
 k = 1..N, with ``p_k = ē_k + r_k`` the predicted position and ``c_j, r_j`` the discs:
@@ -63,12 +76,22 @@ the next heading ``θ_1 = ē_{θ,1} + α_1``: with ``t(θ) = (\cos θ, \sin θ)`
 heading at ``p_1`` inside the band. Unlike the stop cost it has a gradient in ``ω_0`` even when
 the plan stands still, so a robot parked next to a disc turns until it can drive away.
 
+**Detours** (``CECSettings.detour``, in the controller): a disc centred on the reference is a
+symmetric obstacle, and the plan that stops in front of it is a stationary point of the NLP (the
+lateral gradient vanishes by symmetry) that warm starts keep. When the reference enters a disc's
+margin within the horizon, the controller therefore also solves from two initial guesses that
+go round the disc(s) on the left and on the right (only the other side when the warm plan
+clearly takes one; the reference points inside
+``r_j + m_k + σ_p`` moved onto that circle, along-track coordinate kept) and applies the best of
+the three local optima (a detour must beat the warm-started plan by ``detour_hysteresis``).
+
 All margin-dependent bounds are constraint bounds (``lbg``/``ubg``), set per solve by the
 controller (:func:`stage_bounds`); the rows are listed in :class:`NLPLayout`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import casadi as ca
@@ -171,6 +194,15 @@ def terminal_interpolant(value: np.ndarray, grid) -> ca.Function:
     return ca.interpolant("V", "linear", axes, v_ext.ravel(order="F"))
 
 
+def stage_cost_model(scenario: Scenario, settings: CECSettings):
+    """The scenario's :class:`~gpijax.scenario.Cost`, with ``q_n`` replaced by
+    ``CECSettings.norm_weight`` when that is set (a CEC-only norm weight)."""
+    c = scenario.cost
+    if settings.norm_weight is not None:
+        c = dataclasses.replace(c, qn=float(settings.norm_weight))
+    return c
+
+
 def hard_margin(settings: CECSettings, sigma_p: float) -> float | None:
     """The effective hard margin ``h = min(hard_margin, m_1)`` (``None`` without one)."""
     if settings.hard_margin is None:
@@ -203,8 +235,13 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     t_term = ca.SX.sym("t_term")
     p = ca.vertcat(e0, ca.vec(R_), A_, D_, t_term)
 
-    Q0, Q1 = c.Q
     R0, R1 = c.R
+    cost_model = stage_cost_model(scenario, settings)
+    eps = settings.norm_eps
+
+    def tracking(e):
+        return cost_model.tracking_cost(e[0], e[1], e[2], cos=ca.cos, sqrt=ca.sqrt, eps=eps)
+
     cost = 0
     g, lbg, ubg = [], [], []
     hard_rows = np.zeros(lay.n_obs if settings.hard_margin is not None else 0, dtype=int)
@@ -224,13 +261,7 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     pk = e0[:2] + R_[:, 0]
     for k in range(N):
         u = U[:, k]
-        stage = (
-            Q0 * e[0] ** 2
-            + Q1 * e[1] ** 2
-            + c.q * (1 - ca.cos(e[2])) ** 2
-            + R0 * u[0] ** 2
-            + R1 * u[1] ** 2
-        )
+        stage = tracking(e) + R0 * u[0] ** 2 + R1 * u[1] ** 2
         if settings.stop_weight > 0:
             slow = ca.fmax(0.0, settings.stop_speed - u[0]) ** 2
             for cx, cy, rad in obstacles:
@@ -265,9 +296,7 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     eN = Es[-1]
     if settings.terminal == "quadratic":
         w = settings.terminal_weight
-        cost += (
-            c.gamma**N * w * (Q0 * eN[0] ** 2 + Q1 * eN[1] ** 2 + c.q * (1 - ca.cos(eN[2])) ** 2)
-        )
+        cost += c.gamma**N * w * tracking(eN)
     elif settings.terminal == "gpi":
         if value_fn is None:
             raise ValueError("terminal='gpi' needs a value function")

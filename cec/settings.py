@@ -41,6 +41,16 @@ class CECSettings:
         face_weight: weight ``w_f`` of the facing cost on a next heading ``θ_1`` that points into
             a disc near the robot, so it stays able to drive away (``v ≥ 0``); 0 switches it off.
         slack_weight: penalty ρ on the obstacle-constraint slacks (linear + quadratic).
+        norm_weight: the weight ``q_n`` of the norm term of the stage cost for the CEC only;
+            ``None`` (default): the scenario's own ``cost.qn`` (the stage cost is the model's
+            :meth:`~gpijax.scenario.Cost.tracking_cost`).
+        norm_eps: ``ε`` smoothing the norm term ``q_n sqrt(‖p̄‖² + 2(1 - cos ē_θ) + ε²)`` at zero
+            error, so that IPOPT sees a C² cost (m; pseudo-Huber width).
+        detour: when the reference enters a disc's margin within the horizon, also solve from
+            two initial guesses that pass the disc(s) on the left and on the right, and apply the
+            best of the three plans (breaks the deadlock behind a disc centred on the path).
+        detour_hysteresis: a detour plan replaces the warm-started one only if its cost is lower
+            by this fraction (no chattering between two near-equal sides).
         shooting: ``multiple`` (errors are decision variables) or ``single``.
         max_iter: solver iteration limit per step.
         warm_start: start each solve from the previous solution shifted by one step.
@@ -48,7 +58,7 @@ class CECSettings:
 
     horizon: int = 10
     solver: str = "ipopt"
-    terminal: str = "none"
+    terminal: str = "quadratic"
     terminal_weight: float = 5.0
     margin: float = 0.14
     tightening: float = 1.5
@@ -58,6 +68,10 @@ class CECSettings:
     stop_speed: float = 0.1
     face_weight: float = 100.0
     slack_weight: float = 1e4
+    norm_weight: float | None = None
+    detour: bool = True
+    detour_hysteresis: float = 0.01
+    norm_eps: float = 0.1
     shooting: str = "multiple"
     max_iter: int = 100
     warm_start: bool = True
@@ -87,20 +101,28 @@ class CECSettings:
             raise GpijaxError(
                 f"--terminal: unknown terminal cost {self.terminal!r} (choose from {', '.join(TERMINALS)})"
             )
-        if self.margin < 0:
-            raise GpijaxError(f"--margin must be non-negative, got {self.margin}")
-        if self.tightening < 0:
+        if not (self.margin >= 0 and math.isfinite(self.margin)):
+            raise GpijaxError(f"--margin must be a non-negative number, got {self.margin}")
+        if not (self.tightening >= 0 and math.isfinite(self.tightening)):
             raise GpijaxError(f"tightening must be non-negative, got {self.tightening}")
         if self.hard_margin is not None and not self.hard_margin >= 0:
             raise GpijaxError(f"hard_margin must be non-negative, got {self.hard_margin}")
-        if self.stop_weight < 0:
+        if not (self.stop_weight >= 0 and math.isfinite(self.stop_weight)):
             raise GpijaxError(f"stop_weight must be non-negative, got {self.stop_weight}")
-        if self.stop_speed <= 0:
+        if not (self.stop_speed > 0 and math.isfinite(self.stop_speed)):
             raise GpijaxError(f"stop_speed must be positive, got {self.stop_speed}")
-        if self.face_weight < 0:
+        if not (self.face_weight >= 0 and math.isfinite(self.face_weight)):
             raise GpijaxError(f"face_weight must be non-negative, got {self.face_weight}")
-        if self.slack_weight <= 0:
+        if not (self.slack_weight > 0 and math.isfinite(self.slack_weight)):
             raise GpijaxError(f"slack_weight must be positive, got {self.slack_weight}")
+        if self.norm_weight is not None and not self.norm_weight >= 0:
+            raise GpijaxError(f"norm_weight must be non-negative, got {self.norm_weight}")
+        if not self.norm_eps > 0:
+            raise GpijaxError(f"norm_eps must be positive, got {self.norm_eps}")
+        if not self.detour_hysteresis >= 0:
+            raise GpijaxError(
+                f"detour_hysteresis must be non-negative, got {self.detour_hysteresis}"
+            )
         if self.shooting not in ("multiple", "single"):
             raise GpijaxError(f"shooting must be 'multiple' or 'single', got {self.shooting!r}")
         if self.max_iter < 1:

@@ -189,7 +189,7 @@ def test_stopped_in_margin_counts_a_hand_made_case(scenario, monkeypatch):
     lay = ctrl.layout
     speed = {"v": 0.0}
 
-    def fake_solve(k, state):
+    def fake_solve(k, state, x0=None):
         x = np.zeros(lay.n_x)
         x[0] = speed["v"]
         sol = {"lam_x": np.zeros(lay.n_x), "lam_g": np.zeros(len(ctrl.bounds["lbg"]))}
@@ -219,7 +219,9 @@ def test_failed_solve_does_not_replay_a_plan_into_a_disc(scenario, monkeypatch):
     state = np.array([cx, cy - r - 0.1, np.pi / 2])  # inside the margin, facing the disc
     ctrl._x = np.zeros(ctrl.layout.n_x)
     ctrl._x[: ctrl.layout.n_u] = np.tile([1.0, 0.3], ctrl.settings.horizon)  # full speed ahead
-    monkeypatch.setattr(ctrl, "solve", lambda k, s: (np.zeros(ctrl.layout.n_x), {"success": False}))
+    monkeypatch.setattr(
+        ctrl, "solve", lambda k, s, x0=None: (np.zeros(ctrl.layout.n_x), {"success": False})
+    )
     v, w = ctrl.control(0, state)
     assert v == scenario.robot.v_min and w == pytest.approx(0.3)
     assert ctrl.failures == 1
@@ -234,6 +236,9 @@ def test_failed_solve_does_not_replay_a_plan_into_a_disc(scenario, monkeypatch):
         {"stop_speed": 0.0},
         {"face_weight": -1.0},
         {"slack_weight": 0.0},
+        {"norm_weight": -1.0},
+        {"norm_eps": 0.0},
+        {"detour_hysteresis": -0.1},
     ],
 )
 def test_new_settings_are_validated(kw):
@@ -241,3 +246,86 @@ def test_new_settings_are_validated(kw):
         CECSettings(**kw)
     msg = str(info.value)
     assert "\n" not in msg and next(iter(kw)) in msg
+
+
+@pytest.mark.parametrize("terminal", ["none", "quadratic"])
+def test_nlp_stage_cost_is_the_models_tracking_cost(terminal):
+    """With N = 1 the NLP's objective is ℓ_e(e_0) + uᵀRu (+ γ w ℓ_e(e_1)), ℓ_e = Cost.tracking_cost."""
+    s = Scenario()
+    assert s.cost.qn > 0  # the norm term is in play
+    st = CECSettings(horizon=1, terminal=terminal, terminal_weight=3.0, norm_eps=0.02)
+    ctrl = CECController(s, st)
+    f = ctrl.solver.get_function("nlp_f")
+    c, lay = s.cost, ctrl.layout
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        e0 = np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(-3, 3)])
+        e1 = np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(-3, 3)])
+        u = np.array([rng.uniform(0.2, 1.0), rng.uniform(-1, 1)])
+        x = np.zeros(lay.n_x)
+        x[:2], x[lay.n_u : lay.n_u + 3] = u, e1
+        k = 10  # reference far from both discs: no stop cost
+        val = float(f(x=x, p=ctrl.parameters(k, e0))["f"])
+        want = c.tracking_cost(*e0, eps=0.02) + c.R[0] * u[0] ** 2 + c.R[1] * u[1] ** 2
+        if terminal == "quadratic":
+            want += c.gamma * 3.0 * c.tracking_cost(*e1, eps=0.02)
+        assert val == pytest.approx(want, rel=1e-9, abs=1e-9)
+    # a CEC-only norm weight replaces q_n
+    ctrl0 = CECController(s, CECSettings(horizon=1, norm_weight=0.0))
+    x = np.zeros(ctrl0.layout.n_x)
+    e0 = np.array([0.3, -0.2, 0.5])
+    val = float(ctrl0.solver.get_function("nlp_f")(x=x, p=ctrl0.parameters(10, e0))["f"])
+    want = (
+        c.Q[0] * 0.09 + c.Q[1] * 0.04 + c.q * (1 - np.cos(0.5)) ** 2 + 2 * c.qh * (1 - np.cos(0.5))
+    )
+    assert val == pytest.approx(want, rel=1e-9)
+
+
+def _straight_line_through_a_disc():
+    """A straight reference along y = 0 at 0.35 m/s with a 0.25 m disc centred on it at x = 0."""
+    from gpijax.scenario import Episode, Table, World
+
+    rows = tuple((-1.5 + 0.175 * k, 0.0, 0.0) for k in range(50))
+    return Scenario(
+        world=World(workspace=(-3.0, 8.0, -3.0, 3.0), obstacles=((0.0, 0.0, 0.25),)),
+        reference=Table(file="line", rows=rows),
+        episode=Episode(start=(-1.5, 0.0, 0.0), steps=24),
+    )
+
+
+def test_disc_centred_on_a_straight_reference_is_passed():
+    """Symmetric deadlock: the detour guesses pass the disc within N steps of the reference's
+    crossing, noise-free, without touching it."""
+    s = _straight_line_through_a_disc()
+    st = CECSettings()
+    ctrl = CECController(s, st)
+    ep = simulate(s, ctrl, noise=False)
+    assert ep.scores["collision_steps"] == 0 and ep.scores["min_clearance"] > 0.1
+    k_cross = int(np.ceil(1.5 / 0.175))  # the reference reaches the disc's centre
+    x = ep.states[:, 0]
+    assert x[k_cross + st.horizon] > 0.25 + 0.1  # past the disc
+    assert abs(ep.states[k_cross + st.horizon, 1]) < 0.3  # and back near the line
+
+
+def test_detour_guess_goes_round_the_disc_on_the_chosen_side():
+    s = _straight_line_through_a_disc()
+    ctrl = CECController(s, CECSettings())
+    k = 6
+    assert ctrl.crossed_discs(k) == [0]
+    for side in (1.0, -1.0):
+        x = ctrl.detour_guess(k, np.array(s.episode.start), side)
+        _, E, _ = ctrl.layout.split(x)
+        ref = ctrl.ref[(k + np.arange(1, ctrl.settings.horizon + 1)) % ctrl.T]
+        p = E[:, :2] + ref[:, :2]
+        near = np.abs(p[:, 0]) < 0.25
+        assert near.any() and np.all(side * p[near, 1] > 0.25 + ctrl.margins[0] - 1e-9)
+        assert np.all(np.hypot(p[:, 0], p[:, 1]) >= 0.25 + ctrl.margins - 1e-9)
+
+
+@pytest.mark.parametrize(
+    "field", ["margin", "tightening", "stop_weight", "face_weight", "stop_speed", "slack_weight"]
+)
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_non_finite_settings_are_refused(field, value):
+    with pytest.raises(GpijaxError, match=field):
+        CECSettings(**{field: value})
