@@ -4,8 +4,9 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-dev
 BSTAMP := $(VENV)/.installed-bench
+MINVENV := build/venv-min
 
-.PHONY: demo test lint format bench bench-huge bench-quick clean
+.PHONY: demo test test-min lint format bench bench-huge bench-quick clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,6 +32,16 @@ format: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest
 
+# `pip install .` into a fresh venv at the declared minimum versions (tests/constraints-min.txt), then
+# the tests there: the minimums in pyproject.toml are the ones this passes with.
+test-min:
+	rm -rf $(MINVENV)
+	$(PYTHON) -m venv $(MINVENV)
+	$(MINVENV)/bin/python -m pip install --quiet --upgrade pip
+	$(MINVENV)/bin/python -m pip install --quiet -c tests/constraints-min.txt '.[dev]'
+	$(MINVENV)/bin/python -m pip check
+	$(MINVENV)/bin/python -m pytest -p no:cacheprovider
+
 bench: $(BSTAMP)
 	$(BIN)/python -m benchmarks.run --full
 
@@ -42,4 +53,4 @@ bench-quick: $(BSTAMP)
 	$(BIN)/python -m benchmarks.run --quick
 
 clean:
-	rm -rf out .pytest_cache .ruff_cache
+	rm -rf out .pytest_cache .ruff_cache $(MINVENV)

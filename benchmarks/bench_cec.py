@@ -16,7 +16,7 @@ SECTIONS = ("timing", "tracking")
 
 def _run(scenario, settings, seeds, policy_file=None) -> dict:
     from cec import CECController
-    from gpijax.simulate import run_seeds, simulate
+    from gpijax.simulation import run_seeds, simulate
 
     ctrl = CECController(scenario, settings, policy_file=policy_file)
     simulate(scenario, ctrl, seed=10_000, steps=5)  # warm-up: first calls load the solver
@@ -27,7 +27,7 @@ def _run(scenario, settings, seeds, policy_file=None) -> dict:
 def bench_timing(quick: bool) -> dict:
     from cec import CECSettings
     from gpijax.scenario import Scenario
-    from gpijax.simulate import simulate
+    from gpijax.simulation import simulate
 
     s = Scenario()
     rows = []

@@ -129,7 +129,7 @@ def bench_scaling(quick: bool) -> dict:
     from gpijax.lookup import LookupController, load_policy
     from gpijax.scenario import Scenario
     from gpijax.settings import SolverSettings
-    from gpijax.simulate import run_seeds
+    from gpijax.simulation import run_seeds
 
     if HUGE:
         cases = [("41x41x80", "11x21")]
@@ -213,7 +213,7 @@ def bench_tracking(quick: bool) -> dict:
     from gpijax.lookup import MODES, LookupController
     from gpijax.scenario import Scenario
     from gpijax.settings import SolverSettings
-    from gpijax.simulate import run_seeds
+    from gpijax.simulation import run_seeds
 
     res = (11, 11, 20) if quick else (21, 21, 40)
     seeds = range(5 if quick else 20)

@@ -97,7 +97,7 @@ def _run_suite(section: str, quick: bool, gpi: dict, cec: dict, baseline: bool) 
     from gpijax.lookup import LookupController
     from gpijax.scenario import load_scenario
     from gpijax.scenarios import SUITE
-    from gpijax.simulate import run_seeds
+    from gpijax.simulation import run_seeds
 
     seeds = _seeds(section, quick)
     rows = []

@@ -161,7 +161,7 @@ def bench_latency(quick: bool) -> dict:
     from gpijax.lookup import LookupController
     from gpijax.scenario import Scenario
     from gpijax.settings import SolverSettings
-    from gpijax.simulate import simulate
+    from gpijax.simulation import simulate
 
     s = Scenario()
     tab, _ = solve_cached(s, SolverSettings(res=(11, 11, 20) if quick else (21, 21, 40)))

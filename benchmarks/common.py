@@ -136,7 +136,7 @@ def section_main(prefix: str, sections: tuple[str, ...], funcs: dict, doc: str, 
 
 
 def tracking_fields(result: dict) -> dict:
-    """The tracking columns every benchmark reports, from a :func:`gpijax.simulate.run_seeds` result."""
+    """The tracking columns every benchmark reports, from a :func:`gpijax.simulation.run_seeds` result."""
     sm, runs = result["summary"], result["runs"]
     return {
         "seeds": len(runs),

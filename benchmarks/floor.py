@@ -53,7 +53,7 @@ collision-free first, is the floor.
 
 The reported scores are *not* the NLP objective: the optimal controls (clipped to the bounds) are
 replayed from the start through :func:`gpijax.dynamics.unicycle_step` without noise, exactly as
-:func:`gpijax.simulate.simulate` would apply them, and that trajectory is scored with
+:func:`gpijax.simulation.simulate` would apply them, and that trajectory is scored with
 :func:`gpijax.scores.score_episode`. A replay that collides is flagged (``collides``).
 
 Results are cached as JSON under ``benchmarks/results/floor/<key>.json``, the key being a SHA-256
@@ -78,7 +78,7 @@ from gpijax.dynamics import unicycle_step
 from gpijax.fileio import atomic_write_text
 from gpijax.scenario import Scenario, dumps_toml, load_scenario, to_dict
 from gpijax.scores import score_episode
-from gpijax.simulate import simulate
+from gpijax.simulation import simulate
 
 from .common import RESULTS, table, write_result
 

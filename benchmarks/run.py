@@ -19,7 +19,7 @@ from benchmarks.common import table, write_result
 def bench_baseline(quick: bool) -> dict:
     from gpijax.controllers import SimpleController
     from gpijax.scenario import Scenario
-    from gpijax.simulate import run_seeds
+    from gpijax.simulation import run_seeds
 
     s = Scenario()
     r = run_seeds(s, SimpleController(s), range(5 if quick else 20))

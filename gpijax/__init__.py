@@ -1,10 +1,35 @@
-"""gpijax: stochastic optimal tracking control on a grid, in JAX."""
+"""gpijax: stochastic optimal tracking control on a grid, in JAX.
+
+The public API, importable from the package itself::
+
+    import gpijax
+    scenario = gpijax.load_scenario("circle-offset")           # or gpijax.Scenario()
+    sol = gpijax.solve(scenario, gpijax.SolverSettings(res=(11, 11, 20), controls=(6, 11)))
+    ctrl = gpijax.LookupController(sol)                          # served from memory
+    result = gpijax.run_seeds(scenario, ctrl, range(4))
+
+- problems: :class:`Scenario` (and its parts), :func:`load_scenario`, :data:`SUITE`;
+- solving: :class:`SolverSettings`, :func:`solve` (returns a :class:`Solution` that carries its
+  scenario, settings and content hash), :func:`solve_cached`;
+- policy files: :func:`write_policy`, :func:`load_policy`, :class:`PolicyTable`;
+- control and simulation: :class:`LookupController` (:data:`DEFAULT_MODE`),
+  :class:`SimpleController`, :func:`simulate`, :func:`run_seeds`.
+
+Only :func:`solve` (and the modules :mod:`gpijax.solver`, :mod:`gpijax.mdp`,
+:mod:`gpijax.transitions`) import JAX, on first use: ``import gpijax`` and the lookup path
+(:func:`load_policy`, :class:`LookupController`, :func:`simulate`) stay JAX-free. Policy files
+(h5py) and plots (matplotlib) are imported on first use too.
+"""
+
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
 
-from .controllers import Controller, SimpleController
-from .errors import GpijaxError, PolicyFileError, ScenarioError
-from .scenario import (
+from .controllers import Controller, SimpleController  # noqa: E402
+from .errors import GpijaxError, PolicyFileError, ScenarioError  # noqa: E402
+from .scenario import (  # noqa: E402
     COST_PRESETS,
     Circle,
     Cost,
@@ -16,10 +41,43 @@ from .scenario import (
     World,
     load_scenario,
 )
-from .simulate import EpisodeResult, run_seeds, simulate
+from .scenarios import SUITE  # noqa: E402
+from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE  # noqa: E402
+from .settings import LOOKUP_MODES as MODES  # noqa: E402
+from .settings import SolverSettings  # noqa: E402
+from .simulation import EpisodeResult, run_seeds, simulate  # noqa: E402
+
+#: Names imported on first use: ``name -> (module, attribute)``.
+_LAZY = {
+    "solve": ("gpijax.solver", "solve"),
+    "Solution": ("gpijax.policy_file", "Solution"),
+    "PolicyTable": ("gpijax.policy_file", "PolicyTable"),
+    "write_policy": ("gpijax.policy_file", "write_policy"),
+    "load_policy": ("gpijax.policy_file", "load_policy"),
+    "solve_cached": ("gpijax.cache", "solve_cached"),
+    "LookupController": ("gpijax.lookup", "LookupController"),
+}
+
+
+def __getattr__(name: str):
+    try:
+        module, attr = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module 'gpijax' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), attr)
+    globals()[name] = value  # import once
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "COST_PRESETS",
+    "DEFAULT_MODE",
+    "MODES",
+    "SUITE",
     "Circle",
     "Controller",
     "Cost",
@@ -27,15 +85,23 @@ __all__ = [
     "EpisodeResult",
     "GpijaxError",
     "Lissajous",
+    "LookupController",
     "PolicyFileError",
+    "PolicyTable",
     "Robot",
     "Scenario",
     "ScenarioError",
     "SimpleController",
+    "Solution",
+    "SolverSettings",
     "Table",
     "World",
+    "load_policy",
     "load_scenario",
     "run_seeds",
     "simulate",
+    "solve",
+    "solve_cached",
+    "write_policy",
     "__version__",
 ]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import sys
@@ -22,7 +23,9 @@ from .fileio import (
     PLOT_EXTENSIONS,
     atomic_write_text,
     check_output_path,
+    json_safe,
 )
+from .progress import print_progress
 
 CONTROLLERS = ("simple", "gpi", "cec")
 MAX_SEEDS = 10_000
@@ -69,8 +72,46 @@ def _integer(lo: int, hi: int):
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *a, **kw):
+        kw.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*a, **kw)
+
     def error(self, message: str):  # one line, exit 2, no usage dump
-        self.exit(2, f"gpijax: error: {message}\n")
+        self.exit(2, f"gpijax: error: {' '.join(message.split())}\n")
+
+    def missing_command(self) -> None:
+        """No subcommand given: one line naming the choices, with the usage, exit 2."""
+        usage = " ".join(self.format_usage().split())
+        self.error(f"a command is required; {usage} (`{self.prog} --help` for more)")
+
+
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """``--help`` shows each option's default (unless the help text already says it)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        d = action.default
+        if (
+            "default" in text
+            or not action.option_strings
+            or d is None
+            or d is argparse.SUPPRESS
+            or isinstance(d, bool)
+            or d == []
+        ):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class _StderrHandler(logging.Handler):
+    """Library warnings as ``gpijax: warning: ...`` on the current ``sys.stderr``."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            level = record.levelname.lower()
+            print(f"gpijax: {level}: {' '.join(record.getMessage().split())}", file=sys.stderr)
+        except Exception:  # pragma: no cover - never let a log line break a command
+            self.handleError(record)
 
 
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
@@ -79,8 +120,10 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
         metavar="NAME|FILE",
         help="a suite scenario by name (`gpijax scenario list`) or a TOML file (default: `default`)",
     )
+    from .scenario import COST_PRESETS
+
     p.add_argument(
-        "--preset", choices=("seed", "tuned"), help="cost preset (default: the scenario's)"
+        "--preset", choices=tuple(COST_PRESETS), help="cost preset (default: the scenario's)"
     )
     p.add_argument(
         "--set",
@@ -93,24 +136,28 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def _add_gpi_args(p: argparse.ArgumentParser) -> None:
-    from .settings import MAX_EVAL_SWEEPS, MAX_ITER, SolverSettings
+    from .settings import MAX_EVAL_SWEEPS, MAX_ITER, TRANSITIONS, SolverSettings
 
     d = SolverSettings()
-    p.add_argument("--res", default=d.res_str, help=f"error grid NXxNYxNTH (default {d.res_str})")
-    p.add_argument(
-        "--controls", default=d.controls_str, help=f"control grid NVxNW (default {d.controls_str})"
-    )
+    p.add_argument("--res", default=d.res_str, help="error grid NXxNYxNTH")
+    p.add_argument("--controls", default=d.controls_str, help="control grid NVxNW")
     p.add_argument(
         "--extent",
         type=_number(0.0, lo_open=True),
         default=d.extent,
-        help=f"grid half-width E in metres (default {d.extent})",
+        help="grid half-width E in metres",
     )
     p.add_argument(
         "--transition",
-        choices=("interp", "gaussian"),
+        choices=TRANSITIONS,
         default=d.transition,
-        help=f"transition model (default {d.transition})",
+        help="transition model",
+    )
+    p.add_argument(
+        "--quadrature",
+        type=_integer(1, 5),
+        default=d.quadrature,
+        help="Gauss-Hermite points per axis of the interp model",
     )
     p.add_argument(
         "--eval-sweeps",
@@ -161,20 +208,40 @@ def _settings_from_args(args):
         max_iter=args.max_iter,
         obstacle_cost=args.obstacle_cost,
         obstacle_margin=args.obstacle_margin,
+        quadrature=args.quadrature,
     )
+
+
+SCENARIO_HELP = """\
+The scenario: robot, world (workspace, obstacle discs), reference, cost and episode. Every
+number of the reference problem is a default, so `gpijax scenario show` with no options prints
+the reference scenario as a TOML file to start from; `--scenario NAME` picks one of the suite
+(`gpijax scenario list`), `--set` overrides single fields.
+
+The problem, its numbers, the scenario suite and how a run is scored (tracking_error, the sum
+over the episode of sqrt(|p - r|^2 + wrap(theta - alpha)^2), collision and outside steps,
+clearance, step time; the mean and 95 % Student-t interval over seeds) are described in
+docs/scenario.md in the source tree."""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="gpijax", description=__doc__.splitlines()[0])
-    p.add_argument("--version", action="version", version=f"gpijax {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE
+    from .settings import LOOKUP_MODES as MODES
 
-    sim = sub.add_parser("simulate", help="run a controller in closed loop and score it")
-    sim.add_argument("--controller", choices=CONTROLLERS, default="simple")
-    _add_scenario_args(sim)
-    sim.add_argument(
-        "--seeds", type=_integer(1, MAX_SEEDS), default=1, help="run seeds 0..N-1 (default 1)"
+    p = _Parser(prog="gpijax", description=__doc__.splitlines()[0])
+    p.set_defaults(_parser=p)
+    p.add_argument("--version", action="version", version=f"gpijax {__version__}")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+
+    sim = sub.add_parser(
+        "simulate",
+        help="run a controller in closed loop and score it",
+        description="Run a controller in closed loop on the scenario and score it\n"
+        "(the scores: docs/scenario.md, 'How a run is scored').",
     )
+    sim.add_argument("--controller", choices=CONTROLLERS, default="simple", help="the controller")
+    _add_scenario_args(sim)
+    sim.add_argument("--seeds", type=_integer(1, MAX_SEEDS), default=1, help="run seeds 0..N-1")
     sim.add_argument("--json", metavar="OUT", help="write per-seed scores and summary as JSON")
     sim.add_argument("--plot", metavar="OUT.png", help="plot the episode of seed 0")
     sim.add_argument("--animate", metavar="OUT.gif", help="animate the episode of seed 0")
@@ -183,9 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument(
         "--lookup",
-        choices=("nearest", "multilinear", "lookahead"),
-        default="lookahead",
-        help="GPI: how the lookup controller reads the policy (default lookahead: tracked best, see README)",
+        choices=MODES,
+        default=DEFAULT_MODE,
+        help="GPI: how the lookup controller reads the policy (lookahead tracked best, see README)",
     )
     sim.add_argument(
         "--no-extend",
@@ -203,12 +270,15 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--horizon", type=_integer(1, MAX_HORIZON), default=None, help="CEC: horizon N"
     )
-    sim.add_argument("--solver", default="ipopt", help="CEC: NLP solver (ipopt, sqpmethod)")
+    sim.add_argument(
+        "--solver", default=None, help="CEC: NLP solver (ipopt, sqpmethod; default: CECSettings')"
+    )
+    sim.add_argument("--quiet", action="store_true", help="GPI: no solve progress on a cache miss")
     sim.add_argument(
         "--terminal",
         choices=("none", "quadratic", "gpi"),
-        default="none",
-        help="CEC: terminal cost",
+        default=None,
+        help="CEC: terminal cost (default: CECSettings', quadratic)",
     )
     sim.add_argument(
         "--margin",
@@ -217,11 +287,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="CEC: obstacle safety margin in metres",
     )
 
-    scn = sub.add_parser("scenario", help="show the resolved scenario")
-    scn_sub = scn.add_subparsers(dest="scenario_command", required=True, parser_class=_Parser)
-    show = scn_sub.add_parser("show", help="print the resolved scenario as TOML")
+    scn = sub.add_parser("scenario", help="show the resolved scenario", description=SCENARIO_HELP)
+    scn.set_defaults(_parser=scn)
+    scn_sub = scn.add_subparsers(dest="scenario_command", parser_class=_Parser)
+    show = scn_sub.add_parser(
+        "show", help="print the resolved scenario as TOML", description=SCENARIO_HELP
+    )
     _add_scenario_args(show)
-    scn_sub.add_parser("list", help="list the scenario suite shipped with the package")
+    scn_sub.add_parser(
+        "list",
+        help="list the scenario suite shipped with the package",
+        description="List the scenario suite (described in docs/scenario.md, 'The scenario suite').",
+    )
 
     solve = sub.add_parser("solve", help="solve the GPI policy (or load it from the cache)")
     _add_scenario_args(solve)
@@ -229,6 +306,17 @@ def build_parser() -> argparse.ArgumentParser:
     solve.add_argument("--force", action="store_true", help="recompute even on a cache hit")
     solve.add_argument("--out", metavar="F.h5", help="also write the policy file here")
     solve.add_argument("--quiet", action="store_true", help="no progress output")
+
+    cache = sub.add_parser(
+        "cache",
+        help="list or clear the policy cache",
+        description="The policy cache: $GPIJAX_CACHE, else $XDG_CACHE_HOME/gpijax, else "
+        "~/.cache/gpijax.",
+    )
+    cache.set_defaults(_parser=cache)
+    cache_sub = cache.add_subparsers(dest="cache_command", parser_class=_Parser)
+    cache_sub.add_parser("list", help="list the cached policies (path, size, grid, age)")
+    cache_sub.add_parser("clear", help="remove every cached policy")
 
     info = sub.add_parser("info", help="print what a policy file holds")
     info.add_argument("file", metavar="F.h5")
@@ -252,18 +340,17 @@ def _scenario(args):
 
 
 def _print_table(name: str, result: dict) -> None:
-    from .scores import SCORE_NAMES
+    from .scores import SCORE_NAMES, format_ci
 
     n = len(result["runs"])
     print(f"controller {name}, {n} seed{'s' if n != 1 else ''}")
     print(f"  {'score':<16}{'mean':>12}{'± ci95':>10}")
-    for key in SCORE_NAMES:
+    # the scores, then controller statistics (clamped steps, solver failures, ...)
+    keys = [k for k in SCORE_NAMES if k in result["summary"]]
+    keys += [k for k in result["summary"] if k not in SCORE_NAMES]
+    for key in keys:
         s = result["summary"][key]
-        print(f"  {key:<16}{s['mean']:>12.3f}{s['ci95']:>10.3f}")
-    for key in result["summary"]:  # controller statistics (clamped steps, solver failures, ...)
-        if key not in SCORE_NAMES:
-            s = result["summary"][key]
-            print(f"  {key:<16}{s['mean']:>12.3f}{s['ci95']:>10.3f}")
+        print(f"  {key:<16}{s['mean']:>12.3f}{format_ci(s['ci95']):>10}")
 
 
 def make_controller(args, scenario):
@@ -281,12 +368,15 @@ def make_controller(args, scenario):
             from .cache import solve_cached
 
             policy, _ = solve_cached(
-                scenario, _settings_from_args(args), max_memory_gib=args.max_memory
+                scenario,
+                _settings_from_args(args),
+                max_memory_gib=args.max_memory,
+                progress=None if getattr(args, "quiet", False) else print_progress,
             )
         return LookupController(policy, mode=args.lookup, extend=args.extend, guard=args.guard)
     from cec import CECController, CECSettings
 
-    kw = {"solver": args.solver, "terminal": args.terminal}
+    kw = {k: v for k, v in (("solver", args.solver), ("terminal", args.terminal)) if v is not None}
     if args.horizon is not None:
         kw["horizon"] = args.horizon
     if args.margin is not None:
@@ -310,7 +400,7 @@ def _check_outputs(*items) -> None:
 
 def cmd_simulate(args) -> int:
     from .scenario import dumps_toml
-    from .simulate import run_seeds, simulate
+    from .simulation import run_seeds, simulate
 
     if args.seeds < 1:
         raise GpijaxError(f"--seeds must be at least 1, got {args.seeds}")
@@ -326,17 +416,18 @@ def cmd_simulate(args) -> int:
     _print_table(args.controller, result)
     if args.json:
         doc = {"controller": args.controller, "scenario": dumps_toml(scenario), **result}
-        atomic_write_text(args.json, json.dumps(doc, indent=2))
+        atomic_write_text(args.json, json.dumps(json_safe(doc), indent=2, allow_nan=False))
     if args.plot or args.animate:
+        _use_agg()
         ep = simulate(scenario, ctrl, seed=0)
         if args.plot:
             from .plots import plot_episodes
 
-            plot_episodes({args.controller: ep}, scenario, args.plot)
+            plot_episodes({args.controller: ep}, scenario, args.plot, close=True)
         if args.animate:
             from .plots import animate_episode
 
-            animate_episode(ep, scenario, args.animate)
+            animate_episode(ep, scenario, args.animate, name=args.controller)
     return 0
 
 
@@ -365,12 +456,42 @@ def cmd_solve(args) -> int:
         settings,
         force=args.force,
         out=args.out,
-        verbose=not args.quiet,
         max_memory_gib=args.max_memory,
+        progress=None if args.quiet else print_progress,
     )
     print(f"policy: {path if path is not None else '(not cached, see the warning)'}")
     if args.out:
         print(f"written: {args.out}")
+    return 0
+
+
+def cmd_cache(args) -> int:
+    import time
+
+    from .cache import cache_dir, cache_entries, clear_cache
+
+    if args.cache_command == "clear":
+        gone = clear_cache()
+        print(f"removed {len(gone)} file{'s' if len(gone) != 1 else ''} from {cache_dir()}")
+        return 0
+    entries = cache_entries()
+    print(f"{cache_dir()}: {len(entries)} cached polic{'ies' if len(entries) != 1 else 'y'}")
+    import h5py
+
+    now = time.time()
+    for p in entries:
+        try:
+            with h5py.File(p, "r") as f:
+                settings = json.loads(f.attrs.get("settings_json", "{}"))
+            grid = "x".join(map(str, settings.get("res", []))) or "?"
+            controls = "x".join(map(str, settings.get("controls", []))) or "?"
+        except (OSError, ValueError, TypeError):
+            grid, controls = "unreadable", "?"
+        age_h = (now - p.stat().st_mtime) / 3600
+        size = p.stat().st_size / 1024**2
+        print(
+            f"  {p.name}  {size:7.1f} MiB  grid {grid:<10} controls {controls:<6} {age_h:7.1f} h old"
+        )
     return 0
 
 
@@ -393,18 +514,59 @@ def cmd_export(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if (
+        args.command is None
+        or (args.command == "scenario" and args.scenario_command is None)
+        or (args.command == "cache" and args.cache_command is None)
+    ):
+        args._parser.missing_command()
+    log = logging.getLogger("gpijax")
+    handler = _StderrHandler(logging.WARNING)
+    log.addHandler(handler)
+    try:
+        return _run(args)
+    finally:
+        log.removeHandler(handler)
+
+
+def _use_agg() -> None:
+    """Files only: the CLI draws with the non-interactive Agg backend (before pyplot is loaded)."""
+    if "matplotlib.pyplot" not in sys.modules:
+        import matplotlib
+
+        matplotlib.use("Agg")
+
+
+def error_line(exc: Exception) -> str:
+    """The one-line message of a library error, a settings field named by its flag.
+
+    >>> from gpijax.settings import SolverSettings
+    >>> try:
+    ...     SolverSettings(eval_sweeps=-1)
+    ... except Exception as exc:
+    ...     print(exc, "|", error_line(exc))
+    eval_sweeps must be non-negative, got -1 | --eval-sweeps must be non-negative, got -1
+    """
+    line = " ".join(str(exc).split())  # one line, whatever the message held
+    field = getattr(exc, "field", None)
+    if field and line.startswith(field):
+        line = "--" + field.replace("_", "-") + line[len(field) :]
+    return line
+
+
+def _run(args) -> int:
     handlers = {
         "simulate": cmd_simulate,
         "scenario": cmd_scenario,
         "solve": cmd_solve,
+        "cache": cmd_cache,
         "info": cmd_info,
         "export-mdp": cmd_export,
     }
     try:
         return handlers[args.command](args)
     except GpijaxError as exc:
-        line = " ".join(str(exc).split())  # one line, whatever the message held
-        print(f"gpijax: error: {line}", file=sys.stderr)
+        print(f"gpijax: error: {error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("gpijax: interrupted", file=sys.stderr)

@@ -1,9 +1,14 @@
 """``make demo``: the main job, end to end on the reference scenario.
 
-1. solve the GPI policy at 21x21x40 (or load it from the cache),
-2. simulate GPI, CEC and the baseline over the same seeds (same noise for each controller),
+1. solve the GPI policy with the default :class:`~gpijax.settings.SolverSettings` (21x21x40;
+   or load it from the cache),
+2. simulate GPI (the default lookup, :data:`gpijax.lookup.DEFAULT_MODE`), CEC and the baseline
+   over the same seeds (same noise for each controller),
 3. print one comparison table and write to ``out/``: ``comparison.json``, ``comparison.md``,
    an overlay plot ``comparison.png`` (seed 0) and an animation per controller.
+
+The defaults are the library's: the same as ``gpijax simulate --controller gpi`` and
+``LookupController(table)``.
 """
 
 from __future__ import annotations
@@ -15,19 +20,27 @@ import time
 from pathlib import Path
 
 from .controllers import SimpleController
-from .fileio import atomic_write_text
-from .plots import animate_episode, plot_episodes
+from .fileio import atomic_write_text, json_safe
+from .progress import print_progress
 from .scenario import Scenario
-from .scores import SCORE_NAMES
+from .scores import SCORE_NAMES, format_ci
 from .settings import SolverSettings
-from .simulate import run_seeds, simulate
+from .simulation import run_seeds, simulate
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only
+    from .plots import animate_episode, plot_episodes
+
+    d = SolverSettings()
+    ap = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     ap.add_argument("--out", default="out")
     ap.add_argument("--seeds", type=int, default=int(os.environ.get("GPIJAX_DEMO_SEEDS", 20)))
-    ap.add_argument("--res", default=os.environ.get("GPIJAX_DEMO_RES", "21x21x40"))
+    ap.add_argument("--res", default=os.environ.get("GPIJAX_DEMO_RES", d.res_str))
     ap.add_argument("--no-cec", action="store_true", help="skip the CEC controller")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -36,13 +49,13 @@ def main(argv=None) -> int:
     from .cache import solve_cached
     from .lookup import LookupController
 
-    settings = SolverSettings.from_strings(res=args.res, controls=SolverSettings().controls_str)
+    settings = SolverSettings.from_strings(res=args.res, controls=d.controls_str)
     t0 = time.perf_counter()
-    table, path = solve_cached(scenario, settings, verbose=True)
+    table, path = solve_cached(scenario, settings, progress=print_progress)
     offline = time.perf_counter() - t0
     print(f"GPI policy {path} ready in {offline:.1f} s")
 
-    controllers = {"gpi": LookupController(table, "lookahead")}
+    controllers = {"gpi": LookupController(table)}  # the library's default lookup
     if not args.no_cec:
         from cec import CECController, CECSettings
 
@@ -64,7 +77,9 @@ def main(argv=None) -> int:
         "heading_error",
         "starter_error",
         "collision_steps",
+        "min_clearance",
         "step_ms_mean",
+        "step_ms_p95",
     )
     lines = [
         f"Reference scenario, {args.seeds} seeds (mean ± 95 % CI); GPI {args.res}, CEC N=10 IPOPT",
@@ -73,17 +88,19 @@ def main(argv=None) -> int:
         "|---|" + "---|" * (len(cols) + 1),
     ]
     for name, sm in summary.items():
-        cells = [f"{sm[c]['mean']:.2f} ± {sm[c]['ci95']:.2f}" for c in cols]
+        cells = [f"{sm[c]['mean']:.2f} ± {format_ci(sm[c]['ci95'], 2)}" for c in cols]
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {sm['max_collision_steps']} |")
     text = "\n".join(lines)
     print("\n" + text + "\n")
     atomic_write_text(out / "comparison.md", text + "\n")
     atomic_write_text(
-        out / "comparison.json", json.dumps({"scores": list(SCORE_NAMES), **summary}, indent=2)
+        out / "comparison.json",
+        json.dumps(json_safe({"scores": list(SCORE_NAMES), **summary}), indent=2, allow_nan=False),
     )
-    print(f"wrote {plot_episodes(episodes, scenario, out / 'comparison.png')}")
+    plot_episodes(episodes, scenario, out / "comparison.png", close=True)
+    print(f"wrote {out / 'comparison.png'} (seed 0)")
     for name, ep in episodes.items():
-        print(f"wrote {animate_episode(ep, scenario, out / f'{name}.gif')}")
+        print(f"wrote {animate_episode(ep, scenario, out / f'{name}.gif', name=name)}")
     return 0
 
 

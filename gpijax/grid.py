@@ -11,8 +11,8 @@ Example::
     >>> g = ErrorGrid(nx=21, ny=21, nth=40, extent=1.0, period=100)
     >>> g.shape, g.hx
     ((100, 21, 21, 40), 0.1)
-    >>> g.nearest_index([0.04, -1.3, 3.1])  # e_y clamped to the edge, θ wraps to -π
-    (np.int64(10), np.int64(0), np.int64(0))
+    >>> tuple(int(i) for i in g.nearest_index([0.04, -1.3, 3.1]))  # e_y clamped, θ wraps to -π
+    (10, 0, 0)
 """
 
 from __future__ import annotations

@@ -32,9 +32,9 @@ on it alone:
 
 Steps whose error lies beyond the grid are counted (``clamped``; ``clamped_steps`` in the scores).
 
-Example::
+Example (a policy file, or a :class:`~gpijax.policy_file.Solution` straight from ``solve``)::
 
-    >>> from gpijax.lookup import LookupController, load_policy  # doctest: +SKIP
+    >>> from gpijax import LookupController, load_policy       # doctest: +SKIP
     >>> ctrl = LookupController(load_policy("policy.h5"))        # doctest: +SKIP
     >>> v, w = ctrl.control(0, [1.5, 0.0, 1.57])                 # doctest: +SKIP
 """
@@ -47,20 +47,24 @@ import numpy as np
 
 from .dynamics import error_step, tracking_error
 from .errors import GpijaxError
-from .policy_file import PolicyTable, describe_policy_file, load_policy
-
-MODES = ("nearest", "multilinear", "lookahead")
-DEFAULT_MODE = "lookahead"
+from .policy_file import PolicyTable, Solution, describe_policy_file, load_policy
+from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE  # the one default (CLI, demo, notebooks)
+from .settings import LOOKUP_MODES as MODES
 
 __all__ = ["LookupController", "load_policy", "describe_policy_file", "MODES", "DEFAULT_MODE"]
 
 
 class LookupController:
-    """Serve a :class:`~gpijax.policy_file.PolicyTable` (see the module docstring for the modes).
+    """Serve a solved policy (see the module docstring for the modes).
+
+    The defaults (``mode=DEFAULT_MODE``, extension and guard on) are those of the CLI and demo.
 
     Args:
-        table: the solved policy.
-        mode: ``nearest``, ``multilinear`` or ``lookahead``.
+        table: the solved policy: a :class:`~gpijax.policy_file.PolicyTable` (from
+            :func:`load_policy` or :func:`~gpijax.cache.solve_cached`) or a
+            :class:`~gpijax.policy_file.Solution` (from :func:`~gpijax.solver.solve`), served
+            from memory.
+        mode: ``nearest``, ``multilinear`` or ``lookahead`` (:data:`DEFAULT_MODE`).
         extend: lookahead only: extend the value beyond the grid (module docstring).
         guard: lookahead only: penalise true next positions near obstacles and walls.
         guard_margin: the guard's margin ``m`` in metres (default: the solve's obstacle margin,
@@ -72,7 +76,7 @@ class LookupController:
 
     def __init__(
         self,
-        table: PolicyTable,
+        table: PolicyTable | Solution,
         mode: str = DEFAULT_MODE,
         extend: bool = True,
         guard: bool = True,
@@ -82,6 +86,12 @@ class LookupController:
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if isinstance(table, Solution):
+            table = table.table()
+        elif not isinstance(table, PolicyTable):
+            raise TypeError(
+                f"LookupController serves a PolicyTable or a Solution, got {type(table).__name__}"
+            )
         self.table, self.mode = table, mode
         self.extend, self.guard, self.guard_ahead = extend, guard, float(guard_ahead)
         self.grid = table.grid

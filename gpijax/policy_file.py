@@ -31,15 +31,20 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
 
 from . import __version__
-from .errors import PolicyFileError, ScenarioError
+from .errors import GpijaxError, PolicyFileError, ScenarioError
 from .fileio import atomic_path
 from .grid import ErrorGrid
 from .scenario import Scenario, dumps_toml, loads_toml, to_dict
+
+if TYPE_CHECKING:  # the MDP module imports JAX; this one never does
+    from .mdp import DiscreteMDP
+    from .settings import SolverSettings
 
 FORMAT = "gpijax-policy"
 FORMAT_VERSION = 1
@@ -102,6 +107,81 @@ class PolicyTable:
         except (KeyError, TypeError, ScenarioError) as exc:
             raise PolicyFileError(f"policy file scenario is unreadable: {exc}") from None
 
+    @property
+    def content_hash(self) -> str | None:
+        """The content hash the policy was solved under (see :func:`content_hash`)."""
+        return self.attrs.get("content_hash")
+
+    @property
+    def settings(self) -> SolverSettings:
+        """The :class:`~gpijax.settings.SolverSettings` the policy was solved with."""
+        from .settings import SolverSettings
+
+        try:
+            d = json.loads(self.attrs["settings_json"])
+            return SolverSettings(
+                **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PolicyFileError(f"policy file settings are unreadable: {exc}") from None
+
+
+@dataclass
+class Solution:
+    """A solved policy with its value function, convergence record and provenance (NumPy arrays).
+
+    What :func:`gpijax.solver.solve` returns. It carries the scenario and settings it was solved
+    for, so :class:`~gpijax.lookup.LookupController` serves it directly and :func:`write_policy`
+    writes it without re-passing them.
+
+    Attributes:
+        policy: ``(T, NX, NY, NTH)`` int32 control index (``iv * NW + iw``).
+        value: ``(T, NX, NY, NTH)`` float32 value function.
+        mdp: the discretized problem it solves.
+        history: one dict per improvement: iteration, residual, changed, eval sweeps, times.
+        converged: whether the stopping rule was met before ``max_iter``.
+        clamped_fraction: share of (state, control) pairs whose mean left the position grid.
+        timings: seconds per phase (improve, tables, evaluate, total; ``first_improve_s`` includes
+            compilation).
+        scenario: the scenario it was solved for.
+        settings: the :class:`~gpijax.settings.SolverSettings` it was solved with.
+    """
+
+    policy: np.ndarray
+    value: np.ndarray
+    mdp: DiscreteMDP
+    history: list[dict] = field(default_factory=list)
+    converged: bool = False
+    clamped_fraction: float = 0.0
+    timings: dict = field(default_factory=dict)
+    scenario: Scenario | None = None
+    settings: SolverSettings | None = None
+
+    @property
+    def grid(self) -> ErrorGrid:
+        return self.mdp.grid
+
+    @property
+    def content_hash(self) -> str:
+        """Hash of everything that determined this solution (the policy file's and cache's key)."""
+        scenario, settings = self._provenance()
+        return content_hash(scenario, settings)
+
+    def _provenance(self):
+        if self.scenario is None or self.settings is None:
+            raise GpijaxError(
+                "this Solution does not carry its scenario and settings; pass them explicitly"
+            )
+        return self.scenario, self.settings
+
+    def table(self) -> PolicyTable:
+        """The :class:`PolicyTable` of this solution, in memory (what writing then loading gives)."""
+        return table_from_solution(self)
+
+    def write(self, path: str | Path) -> Path:
+        """Write this solution as a policy file (:func:`write_policy`)."""
+        return write_policy(path, self)
+
 
 _HISTORY_KEYS = (
     "residual",
@@ -150,8 +230,29 @@ def _policy_contents(solution, scenario: Scenario, settings) -> tuple[dict, dict
     return arrays, attrs
 
 
-def table_from_solution(solution, scenario: Scenario, settings) -> PolicyTable:
-    """The :class:`PolicyTable` that :func:`write_policy` then :func:`load_policy` would give."""
+def _resolve(solution, scenario, settings) -> tuple[Scenario, SolverSettings]:
+    """The scenario and settings to write with ``solution``: its own unless given (and then equal)."""
+    own_sc, own_st = getattr(solution, "scenario", None), getattr(solution, "settings", None)
+    scenario = own_sc if scenario is None else scenario
+    settings = own_st if settings is None else settings
+    if scenario is None or settings is None:
+        raise GpijaxError(
+            "the solution does not carry its scenario and settings; pass them explicitly"
+        )
+    if own_sc is not None and own_st is not None:
+        if content_hash(scenario, settings) != content_hash(own_sc, own_st):
+            raise GpijaxError(
+                "the scenario or settings given differ from those the solution was solved for"
+            )
+    return scenario, settings
+
+
+def table_from_solution(solution, scenario: Scenario | None = None, settings=None) -> PolicyTable:
+    """The :class:`PolicyTable` that :func:`write_policy` then :func:`load_policy` would give.
+
+    ``scenario`` and ``settings`` default to those the solution carries.
+    """
+    scenario, settings = _resolve(solution, scenario, settings)
     arrays, attrs = _policy_contents(solution, scenario, settings)
     return PolicyTable(
         grid=solution.mdp.grid,
@@ -164,12 +265,16 @@ def table_from_solution(solution, scenario: Scenario, settings) -> PolicyTable:
     )
 
 
-def write_policy(path: str | Path, solution, scenario: Scenario, settings) -> Path:
-    """Write a :class:`~gpijax.solver.Solution` atomically (temporary file, then rename).
+def write_policy(
+    path: str | Path, solution, scenario: Scenario | None = None, settings=None
+) -> Path:
+    """Write a :class:`Solution` atomically (temporary file, then rename).
 
-    Raises :class:`~gpijax.errors.OutputError` when the file cannot be written (nothing is left
-    at ``path`` or beside it then).
+    ``scenario`` and ``settings`` default to those the solution carries (if given, they must
+    hash the same). Raises :class:`~gpijax.errors.OutputError` when the file cannot be written
+    (nothing is left at ``path`` or beside it then).
     """
+    scenario, settings = _resolve(solution, scenario, settings)
     arrays, attrs = _policy_contents(solution, scenario, settings)
     with atomic_path(path, suffix=".h5") as tmp:
         with h5py.File(tmp, "w") as f:

@@ -61,48 +61,39 @@ def score_episode(
     }
 
 
-# two-sided 97.5 % quantiles of Student's t for 1..30 degrees of freedom
-_T975 = (
-    12.706,
-    4.303,
-    3.182,
-    2.776,
-    2.571,
-    2.447,
-    2.365,
-    2.306,
-    2.262,
-    2.228,
-    2.201,
-    2.179,
-    2.160,
-    2.145,
-    2.131,
-    2.120,
-    2.110,
-    2.101,
-    2.093,
-    2.086,
-    2.080,
-    2.074,
-    2.069,
-    2.064,
-    2.060,
-    2.056,
-    2.052,
-    2.048,
-    2.045,
-    2.042,
-)
+def t975(dof: int) -> float:
+    """The 97.5 % quantile of Student's t with ``dof`` degrees of freedom (exact, from SciPy).
+
+    >>> round(t975(1), 3), round(t975(99), 4)
+    (12.706, 1.9842)
+    """
+    from scipy.stats import t  # imported on first use: SciPy is slow to import
+
+    return float(t.ppf(0.975, dof))
 
 
 def mean_ci95(values) -> tuple[float, float]:
-    """Mean and 95 % confidence half-width (Student t) of a sample; half-width 0 for one value."""
+    """Mean and 95 % confidence half-width (Student t) of a sample.
+
+    The half-width is ``t_{0.975, n-1} · s / √n`` with the exact quantile; it is undefined (NaN)
+    for a single value (:func:`format_ci` prints it as ``n/a``).
+
+    >>> mean_ci95([1.0])
+    (1.0, nan)
+    """
     v = np.asarray(values, dtype=float)
     if len(v) < 2:
-        return float(v.mean()), 0.0
-    t = _T975[len(v) - 2] if len(v) - 1 <= len(_T975) else 1.96
-    return float(v.mean()), float(t * v.std(ddof=1) / math.sqrt(len(v)))
+        return float(v.mean()), math.nan
+    return float(v.mean()), float(t975(len(v) - 1) * v.std(ddof=1) / math.sqrt(len(v)))
+
+
+def format_ci(half_width: float, digits: int = 3) -> str:
+    """A half-width for a table: ``n/a`` where it is undefined (one seed).
+
+    >>> format_ci(0.12345), format_ci(float("nan"))
+    ('0.123', 'n/a')
+    """
+    return "n/a" if not math.isfinite(half_width) else f"{half_width:.{digits}f}"
 
 
 def summarize(runs: list[dict]) -> dict:

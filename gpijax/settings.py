@@ -1,4 +1,4 @@
-"""Solver settings for GPI: a frozen dataclass (pure data, no JAX import)."""
+"""Solver settings for GPI: a frozen dataclass (pure data, no JAX import), and the lookup modes."""
 
 from __future__ import annotations
 
@@ -12,6 +12,11 @@ import numpy as np
 from .errors import GpijaxError, LimitError
 
 TRANSITIONS = ("interp", "gaussian")
+#: How :class:`~gpijax.lookup.LookupController` reads a solved policy, and the default of the
+#: library, the CLI (``--lookup``), the demo and the notebooks (defined here once, JAX- and
+#: h5py-free, so the CLI can list them without importing the lookup module).
+LOOKUP_MODES = ("nearest", "multilinear", "lookahead")
+DEFAULT_LOOKUP_MODE = "lookahead"
 #: Most nodes along one axis of the error grid.
 MAX_AXIS_NODES = 1000
 #: Most controls ``NV * NW`` (the improvement unrolls a loop over them: compile time grows with it).
@@ -19,6 +24,15 @@ MAX_CONTROLS = 1024
 #: Upper bounds of the iteration counts.
 MAX_ITER = 100_000
 MAX_EVAL_SWEEPS = 100_000
+
+
+def _bad(cls, field: str, message: str) -> Exception:
+    """An error about the settings field ``field``: its message names the field, and the CLI,
+    reading ``exc.field``, names the flag instead (``eval_sweeps`` -> ``--eval-sweeps``)."""
+    exc = cls(message)
+    exc.field = field
+    return exc
+
 
 _RES_RE = re.compile(r"[0-9]+(?:x[0-9]+)*")
 
@@ -85,56 +99,82 @@ class SolverSettings:
     quadrature: int = 3
 
     def __post_init__(self):
-        for flag, vals in (("--res", self.res), ("--controls", self.controls)):
+        for name, vals in (("res", self.res), ("controls", self.controls)):
             if any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) for v in vals):
-                raise GpijaxError(f"{flag}: node counts must be integers, got {vals}")
+                raise _bad(GpijaxError, name, f"{name}: node counts must be integers, got {vals}")
         for name in ("eval_sweeps", "max_iter", "quadrature"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-                raise GpijaxError(f"{name} must be an integer, got {v!r}")
+                raise _bad(GpijaxError, name, f"{name} must be an integer, got {v!r}")
         nx, ny, nth = self.res
         if max(self.res) > MAX_AXIS_NODES:
-            raise LimitError(f"--res {self.res_str}: at most {MAX_AXIS_NODES} nodes per axis")
+            raise _bad(
+                LimitError, "res", f"res {self.res_str}: at most {MAX_AXIS_NODES} nodes per axis"
+            )
         nv, nw = self.controls
         if min(self.controls) >= 1 and nv * nw > MAX_CONTROLS:
-            raise LimitError(
-                f"--controls {self.controls_str}: {nv * nw:,} controls exceed the limit of "
-                f"{MAX_CONTROLS} (NV x NW)"
+            raise _bad(
+                LimitError,
+                "controls",
+                f"controls {self.controls_str}: {nv * nw:,} controls exceed the limit of "
+                f"{MAX_CONTROLS} (NV x NW)",
             )
         if nx < 2 or ny < 2:
-            raise GpijaxError(f"--res: NX and NY must be at least 2, got {nx}x{ny}")
+            raise _bad(GpijaxError, "res", f"res: NX and NY must be at least 2, got {nx}x{ny}")
         if nth < 3:
-            raise GpijaxError(f"--res: NTH must be at least 3, got {nth}")
+            raise _bad(GpijaxError, "res", f"res: NTH must be at least 3, got {nth}")
         if min(self.controls) < 1:
-            raise GpijaxError(f"--controls: need at least 1 node per axis, got {self.controls}")
+            raise _bad(
+                GpijaxError,
+                "controls",
+                f"controls: need at least 1 node per axis, got {self.controls}",
+            )
         if not (self.extent > 0 and math.isfinite(self.extent)):
-            raise GpijaxError(f"--extent must be positive, got {self.extent}")
+            raise _bad(GpijaxError, "extent", f"extent must be positive, got {self.extent}")
         if self.transition not in TRANSITIONS:
-            raise GpijaxError(
-                f"--transition: unknown model {self.transition!r} (choose from {', '.join(TRANSITIONS)})"
+            raise _bad(
+                GpijaxError,
+                "transition",
+                f"transition: unknown model {self.transition!r} (choose from {', '.join(TRANSITIONS)})",
             )
         if self.eval_sweeps < 0:
-            raise GpijaxError(f"--eval-sweeps must be non-negative, got {self.eval_sweeps}")
+            raise _bad(
+                GpijaxError,
+                "eval_sweeps",
+                f"eval_sweeps must be non-negative, got {self.eval_sweeps}",
+            )
         if self.eval_sweeps > MAX_EVAL_SWEEPS:
-            raise LimitError(
-                f"--eval-sweeps {self.eval_sweeps} exceeds the limit of {MAX_EVAL_SWEEPS}"
+            raise _bad(
+                LimitError,
+                "eval_sweeps",
+                f"eval_sweeps {self.eval_sweeps} exceeds the limit of {MAX_EVAL_SWEEPS}",
             )
         if not (0.0 < self.tol < 1.0):
-            raise GpijaxError(f"--tol must lie in (0, 1) (a relative residual), got {self.tol}")
+            raise _bad(
+                GpijaxError, "tol", f"tol must lie in (0, 1) (a relative residual), got {self.tol}"
+            )
         if self.max_iter < 1:
-            raise GpijaxError(f"--max-iter must be at least 1, got {self.max_iter}")
+            raise _bad(GpijaxError, "max_iter", f"max_iter must be at least 1, got {self.max_iter}")
         if self.max_iter > MAX_ITER:
-            raise LimitError(f"--max-iter {self.max_iter} exceeds the limit of {MAX_ITER}")
+            raise _bad(
+                LimitError, "max_iter", f"max_iter {self.max_iter} exceeds the limit of {MAX_ITER}"
+            )
         if not (self.obstacle_cost >= 0 and math.isfinite(self.obstacle_cost)):
-            raise GpijaxError(
-                f"--obstacle-cost must be a non-negative number, got {self.obstacle_cost}"
+            raise _bad(
+                GpijaxError,
+                "obstacle_cost",
+                f"obstacle_cost must be a non-negative number, got {self.obstacle_cost}",
             )
         if not (self.obstacle_margin >= 0 and math.isfinite(self.obstacle_margin)):
-            raise GpijaxError(
-                f"--obstacle-margin must be a non-negative number, got {self.obstacle_margin}"
+            raise _bad(
+                GpijaxError,
+                "obstacle_margin",
+                f"obstacle_margin must be a non-negative number, got {self.obstacle_margin}",
             )
         if self.quadrature not in (1, 2, 3, 4, 5):
-            raise GpijaxError(f"quadrature must be 1..5 points, got {self.quadrature}")
+            raise _bad(
+                GpijaxError, "quadrature", f"quadrature must be 1..5 points, got {self.quadrature}"
+            )
 
     @property
     def res_str(self) -> str:
@@ -146,9 +186,14 @@ class SolverSettings:
 
     @classmethod
     def from_strings(cls, res: str, controls: str, **kw) -> SolverSettings:
-        return cls(
-            res=parse_res(res, 3, "--res"), controls=parse_res(controls, 2, "--controls"), **kw
-        )
+        """Settings from ``'21x21x40'`` and ``'11x21'`` strings (the CLI's form)."""
+        parsed = {}
+        for name, text, n in (("res", res, 3), ("controls", controls, 2)):
+            try:
+                parsed[name] = parse_res(text, n, name)
+            except GpijaxError as exc:
+                raise _bad(GpijaxError, name, str(exc)) from None
+        return cls(**parsed, **kw)
 
     def to_dict(self) -> dict:
         return {

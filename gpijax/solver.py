@@ -17,10 +17,8 @@ Stops when the policy is stable and the sup-norm Bellman residual ``â€–T V - Vâ€
 
 Example::
 
-    >>> from gpijax import Scenario
-    >>> from gpijax.settings import SolverSettings
-    >>> from gpijax.solver import solve
-    >>> sol = solve(Scenario(), SolverSettings(res=(7, 7, 8), controls=(3, 5)), verbose=False)
+    >>> from gpijax import Scenario, SolverSettings, solve
+    >>> sol = solve(Scenario(), SolverSettings(res=(7, 7, 8), controls=(3, 5)))
     >>> sol.policy.shape, sol.converged
     ((100, 7, 7, 8), True)
 """
@@ -28,9 +26,7 @@ Example::
 from __future__ import annotations
 
 import math
-import sys
 import time
-from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
@@ -38,6 +34,8 @@ import numpy as np
 
 from .errors import GpijaxError, LimitError
 from .mdp import DiscreteMDP, build_axes, build_mdp, error_grid
+from .policy_file import Solution
+from .progress import Progress, progress_callback, report
 from .scenario import Scenario
 from .settings import SolverSettings
 from .transitions import axis_rows, dense_rows, product_rows
@@ -45,30 +43,6 @@ from .transitions import axis_rows, dense_rows, product_rows
 GIB = 1024**3
 TIE_RTOL = 1e-6  # relative gap below which two controls count as tied
 FINAL_SWEEPS = 2000  # cap on the evaluation of a stable policy
-
-
-@dataclass
-class Solution:
-    """A solved policy with its value function and convergence record (NumPy arrays).
-
-    Attributes:
-        policy: ``(T, NX, NY, NTH)`` int32 control index (``iv * NW + iw``).
-        value: ``(T, NX, NY, NTH)`` float32 value function.
-        mdp: the discretized problem it solves.
-        history: one dict per improvement: iteration, residual, changed, eval sweeps, times.
-        converged: whether the stopping rule was met before ``max_iter``.
-        clamped_fraction: share of (state, control) pairs whose mean left the position grid.
-        timings: seconds per phase (improve, tables, evaluate, total; ``first_improve_s`` includes
-            compilation).
-    """
-
-    policy: np.ndarray
-    value: np.ndarray
-    mdp: DiscreteMDP
-    history: list[dict] = field(default_factory=list)
-    converged: bool = False
-    clamped_fraction: float = 0.0
-    timings: dict = field(default_factory=dict)
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -298,13 +272,12 @@ def check_memory_for(
 
 
 class _Progress:
-    def __init__(self, enabled: bool, tol: float, max_iter: int):
-        self.enabled, self.tol, self.max_iter = enabled, tol, max_iter
+    def __init__(self, callback: Progress | None, tol: float, max_iter: int):
+        self.callback, self.tol, self.max_iter = callback, tol, max_iter
         self.first = None
 
     def line(self, text: str) -> None:
-        if self.enabled:
-            print(text, file=sys.stderr, flush=True)
+        report(self.callback, text)
 
     def bar(self, it: int, residual: float) -> str:
         """Progress towards the tolerance on a log scale (or towards max_iter, whichever is further)."""
@@ -320,26 +293,33 @@ class _Progress:
 
 def solve(
     scenario: Scenario,
-    settings: SolverSettings,
-    verbose: bool = True,
+    settings: SolverSettings | None = None,
+    verbose: bool = False,
     max_memory_gib: float | None = None,
+    progress: Progress | None = None,
 ) -> Solution:
-    """Solve the discretized problem by modified policy iteration.
+    """Solve the discretized problem by modified policy iteration (quiet unless asked).
+
+    Progress lines (a header, one line per improvement with a progress bar, a summary) go to the
+    ``gpijax`` logger at level INFO and to ``progress``, if given.
 
     Args:
         scenario: the problem (reference, robot, world, cost).
-        settings: grid, controls, transition model and stopping rule.
-        verbose: print one line per improvement (to stderr) with a progress bar.
+        settings: grid, controls, transition model and stopping rule (default
+            ``SolverSettings()``).
+        verbose: shorthand for ``progress=print_progress`` (the lines to stderr).
         max_memory_gib: refuse when the estimated peak exceeds this (default: available memory).
+        progress: called with each progress line.
 
     Returns:
-        :class:`Solution`.
+        :class:`~gpijax.policy_file.Solution`, carrying ``scenario`` and ``settings``.
     """
+    settings = SolverSettings() if settings is None else settings
     t_start = time.perf_counter()
     need = check_memory_for(scenario, settings, max_memory_gib)  # before any allocation
     mdp = build_mdp(scenario, settings)
     g = mdp.grid
-    prog = _Progress(verbose, settings.tol, settings.max_iter)
+    prog = _Progress(progress_callback(progress, verbose), settings.tol, settings.max_iter)
     prog.line(
         f"gpijax solve: {g.nx}x{g.ny}x{g.nth} x T={g.period} = {g.n_states:,} states, "
         f"{mdp.n_controls} controls, {g.n_states * mdp.n_controls / 1e6:.0f} M pairs, "
@@ -419,4 +399,6 @@ def solve(
         converged=converged,
         clamped_fraction=clamped,
         timings=timings,
+        scenario=scenario,
+        settings=settings,
     )

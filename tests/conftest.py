@@ -5,6 +5,15 @@ import pytest
 from gpijax.scenario import load_scenario
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _isolated_cache_session(tmp_path_factory):
+    """Session-wide, so that module-scoped fixtures (set up before any function-scoped one)
+    never write to the user's cache either."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("GPIJAX_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+        yield
+
+
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path_factory, monkeypatch):
     monkeypatch.setenv("GPIJAX_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))

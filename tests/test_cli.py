@@ -108,3 +108,59 @@ def test_simulate_prints_controller_statistics(capsys):
     assert main(["simulate", "--controller", "simple", "--scenario", "far-start"]) == 0
     out = capsys.readouterr().out
     assert "outside_steps" in out and "tracking_error" in out
+
+
+def test_python_dash_m_gpijax():
+    r = subprocess.run(
+        [sys.executable, "-m", "gpijax", "--version"], capture_output=True, text=True
+    )
+    assert r.returncode == 0 and r.stdout.startswith("gpijax ")
+
+
+@pytest.mark.parametrize(
+    "args,choices",
+    [([], "{simulate,scenario,solve,cache,info,export-mdp}"), (["scenario"], "{show,list}")],
+)
+def test_no_subcommand_prints_usage_exit_2(args, choices):
+    r = run(*args)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "required" in r.stderr and "usage: gpijax" in r.stderr and choices in r.stderr
+
+
+def test_help_shows_defaults_and_docs():
+    text = " ".join(run("simulate", "--help").stdout.split())  # whatever the wrapping
+    assert "(default: simple)" in text and "(default: lookahead)" in text
+    assert "(default: 21x21x40)" in text and "--quadrature" in text and "docs/scenario.md" in text
+    text = " ".join(run("scenario", "show", "--help").stdout.split())
+    assert "docs/scenario.md" in text and "scored" in text
+
+
+def test_every_solver_setting_has_a_flag():
+    import dataclasses
+
+    from gpijax.cli import build_parser
+    from gpijax.settings import SolverSettings
+
+    args = vars(build_parser().parse_args(["solve"]))
+    assert {f.name for f in dataclasses.fields(SolverSettings)} <= set(args)
+
+
+def test_one_seed_interval_is_n_a(capsys, tmp_path):
+    out = tmp_path / "r.json"
+    assert main(["simulate", "--set", "episode.steps=5", "--json", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "n/a" in table and "nan" not in table.lower()
+    doc = json.loads(out.read_text())  # strict JSON: the undefined interval is null
+    assert doc["summary"]["tracking_error"]["ci95"] is None
+
+
+def test_gpi_cache_miss_shows_solve_progress(capsys):
+    argv = ["simulate", "--controller", "gpi", "--res", "5x5x8", "--controls", "3x3"]
+    argv += ["--set", "episode.steps=5"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "gpijax solve:" in err and "iter" in err
+    assert main(argv) == 0
+    assert "cache hit" in capsys.readouterr().err
+    assert main([*argv, "--quiet"]) == 0
+    assert capsys.readouterr().err == ""

@@ -11,7 +11,7 @@ import pytest
 from benchmarks.floor import floor_cached, floor_key, floor_plan, replay
 from gpijax.controllers import SimpleController
 from gpijax.scenario import load_scenario
-from gpijax.simulate import simulate
+from gpijax.simulation import simulate
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from gpijax.settings import SolverSettings
 
 def test_lookup_controller_imports_no_jax():
     code = (
-        "import sys; import gpijax.lookup, gpijax.policy_file, gpijax.simulate, gpijax.cache; "
+        "import sys; import gpijax.lookup, gpijax.policy_file, gpijax.simulation, gpijax.cache; "
         "bad = [m for m in sys.modules if m == 'jax' or m.startswith('jax.') or m.startswith('jaxlib')]; "
         "print(bad); sys.exit(1 if bad else 0)"
     )
@@ -125,7 +125,7 @@ def test_off_grid_robot_does_not_park_facing_a_disc():
     look-ahead part of the guard the robot stops at the margin facing the disc (where noise would
     push it in); with it, it turns away and goes round, noise-free, never stopping next to it."""
     from gpijax.scenario import load_scenario
-    from gpijax.simulate import simulate
+    from gpijax.simulation import simulate
 
     s = load_scenario("disc-between", overrides=["episode.steps=60"])
     tab, _ = solve_cached(s, SolverSettings(res=(11, 11, 20), controls=(6, 11)))

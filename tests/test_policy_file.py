@@ -148,3 +148,22 @@ def test_scenario_hash_leaves_out_the_episode():
     assert scenario_hash(moved) == base  # the policy does not depend on the start or length
     assert scenario_hash(load_scenario(overrides=["cost.q=51"])) != base
     assert scenario_hash(load_scenario(overrides=["robot.noise_std=[0.05, 0.04, 0.004]"])) != base
+
+
+def test_cache_folder_honours_xdg_and_list_clear(tmp_path, monkeypatch, capsys):
+    from gpijax.cache import cache_dir, cache_entries, clear_cache
+    from gpijax.cli import main
+
+    monkeypatch.delenv("GPIJAX_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_dir() == tmp_path / "xdg" / "gpijax"
+    monkeypatch.setenv("GPIJAX_CACHE", str(tmp_path / "mine"))
+    assert cache_dir() == tmp_path / "mine"
+    assert cache_entries() == [] and clear_cache() == []
+    _, path = solve_cached(Scenario(), SMALL)
+    assert cache_entries() == [path]
+    assert main(["cache", "list"]) == 0
+    out = capsys.readouterr().out
+    assert "1 cached policy" in out and path.name in out
+    assert main(["cache", "clear"]) == 0
+    assert "removed 1 file" in capsys.readouterr().out and not path.exists()

@@ -69,5 +69,20 @@ def test_baseline_starter_error_reproduces_starter_loop():
 def test_mean_ci95_student_t():
     m, h = mean_ci95([1.0, 2.0, 3.0])
     assert m == 2.0
-    assert h == pytest.approx(4.303 * 1.0 / math.sqrt(3))
-    assert mean_ci95([5.0]) == (5.0, 0.0)
+    assert h == pytest.approx(4.303 * 1.0 / math.sqrt(3), rel=1e-4)
+    m1, h1 = mean_ci95([5.0])
+    assert m1 == 5.0 and math.isnan(h1)  # undefined for one value, not 0
+
+
+@pytest.mark.parametrize("n,t", [(32, 2.0395), (40, 2.0227), (100, 1.9842)])
+def test_mean_ci95_exact_quantile_beyond_30(n, t):
+    """From 31 values up the half-width used 1.96 (too narrow); the exact quantile is used now."""
+    v = np.arange(n, dtype=float)
+    _, h = mean_ci95(v)
+    assert h == pytest.approx(t * v.std(ddof=1) / math.sqrt(n), rel=1e-4)
+
+
+def test_format_ci_undefined_is_n_a():
+    from gpijax.scores import format_ci
+
+    assert format_ci(float("nan")) == "n/a" and format_ci(0.5, 2) == "0.50"
