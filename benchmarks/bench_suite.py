@@ -37,7 +37,12 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "extent 0.8": ([], {"extent": 0.8}, {}),
     "nearest": ([], {}, {"mode": "nearest"}),
 }
-CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {"default": ([], {})}
+CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
+    "default": ([], {}),
+    "qn=0 (0.1.0 cost)": (OLD_COST, {}),
+    "no detour": ([], {"detour": False}),
+    "constant 0.2 m margin (0.1.0 scheme)": ([], {"legacy": True}),
+}
 
 
 def _seeds(section: str, quick: bool) -> range:
@@ -110,7 +115,8 @@ def _run_suite(section: str, quick: bool, gpi: dict, cec: dict, baseline: bool) 
             todo.append((f"gpi {label}", s, lambda tab=tab, kw=lookup: LookupController(tab, **kw)))
         for label, (sets, kw) in cec.items():
             s = load_scenario(name, overrides=sets)
-            cs = CECSettings(**kw)
+            kw = dict(kw)
+            cs = CECSettings.legacy(**kw) if kw.pop("legacy", False) else CECSettings(**kw)
             todo.append((f"cec {label}", s, lambda s=s, cs=cs: CECController(s, cs)))
         if baseline:
             s = load_scenario(name)
