@@ -214,7 +214,8 @@ class CECController:
             taken = self.plan_side(k, x, crossed) if np.isfinite(best) else 0.0
             for side in [sd for sd in (1.0, -1.0) if sd != taken]:
                 xs, st = self.solve(k, state, x0=self.detour_guess(k, state, side))
-                iters += max(int(st.get("iter_count", 0)), 0)
+                if "iter_count" in st:  # -1 stays "unknown" only if no solve reported a count
+                    iters = max(iters, 0) + int(st["iter_count"])
                 f = self._objective(xs, st)
                 if f < best and (
                     not np.isfinite(best) or f < best - self.settings.detour_hysteresis * abs(best)

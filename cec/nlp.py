@@ -149,7 +149,7 @@ HARD_SLACK = 0.25
 
 def position_noise_std(scenario: Scenario) -> float:
     """``σ_p``: the largest standard deviation of the robot's position noise (m per step)."""
-    return float(max(scenario.robot.noise_std[:2]))
+    return scenario.robot.position_noise_std
 
 
 def margin_sequence(settings: CECSettings, sigma_p: float) -> np.ndarray:

@@ -101,28 +101,29 @@ class CECSettings:
             raise GpijaxError(
                 f"--terminal: unknown terminal cost {self.terminal!r} (choose from {', '.join(TERMINALS)})"
             )
-        if not (self.margin >= 0 and math.isfinite(self.margin)):
-            raise GpijaxError(f"--margin must be a non-negative number, got {self.margin}")
-        if not (self.tightening >= 0 and math.isfinite(self.tightening)):
-            raise GpijaxError(f"tightening must be non-negative, got {self.tightening}")
-        if self.hard_margin is not None and not self.hard_margin >= 0:
-            raise GpijaxError(f"hard_margin must be non-negative, got {self.hard_margin}")
-        if not (self.stop_weight >= 0 and math.isfinite(self.stop_weight)):
-            raise GpijaxError(f"stop_weight must be non-negative, got {self.stop_weight}")
-        if not (self.stop_speed > 0 and math.isfinite(self.stop_speed)):
-            raise GpijaxError(f"stop_speed must be positive, got {self.stop_speed}")
-        if not (self.face_weight >= 0 and math.isfinite(self.face_weight)):
-            raise GpijaxError(f"face_weight must be non-negative, got {self.face_weight}")
-        if not (self.slack_weight > 0 and math.isfinite(self.slack_weight)):
-            raise GpijaxError(f"slack_weight must be positive, got {self.slack_weight}")
-        if self.norm_weight is not None and not self.norm_weight >= 0:
-            raise GpijaxError(f"norm_weight must be non-negative, got {self.norm_weight}")
-        if not self.norm_eps > 0:
-            raise GpijaxError(f"norm_eps must be positive, got {self.norm_eps}")
-        if not self.detour_hysteresis >= 0:
-            raise GpijaxError(
-                f"detour_hysteresis must be non-negative, got {self.detour_hysteresis}"
-            )
+        # (field, flag in messages, strictly positive?, may be None): finite numbers only, but
+        # hard_margin, whose default inf means "the first outer margin"
+        numbers = (
+            ("margin", "--margin", False, False),
+            ("tightening", "tightening", False, False),
+            ("hard_margin", "hard_margin", False, True),
+            ("stop_weight", "stop_weight", False, False),
+            ("stop_speed", "stop_speed", True, False),
+            ("face_weight", "face_weight", False, False),
+            ("slack_weight", "slack_weight", True, False),
+            ("terminal_weight", "terminal_weight", False, False),
+            ("norm_weight", "norm_weight", False, True),
+            ("norm_eps", "norm_eps", True, False),
+            ("detour_hysteresis", "detour_hysteresis", False, False),
+        )
+        for name, flag, positive, optional in numbers:
+            value = getattr(self, name)
+            if optional and value is None:
+                continue
+            ok = value > 0 if positive else value >= 0
+            if not (ok and (math.isfinite(value) or name == "hard_margin")):
+                kind = "a positive" if positive else "a non-negative"
+                raise GpijaxError(f"{flag} must be {kind} finite number, got {value}")
         if self.shooting not in ("multiple", "single"):
             raise GpijaxError(f"shooting must be 'multiple' or 'single', got {self.shooting!r}")
         if self.max_iter < 1:

@@ -335,7 +335,7 @@ def _scenario(args):
 
     scenario = load_scenario(args.scenario, overrides=args.overrides, preset=args.preset)
     for line in scenario_warnings(scenario):
-        print(f"gpijax: warning: {line}", file=sys.stderr)
+        logging.getLogger("gpijax").warning(line)
     return scenario
 
 

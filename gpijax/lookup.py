@@ -41,15 +41,14 @@ Example (a policy file, or a :class:`~gpijax.policy_file.Solution` straight from
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from .dynamics import error_step, tracking_error
-from .errors import GpijaxError
+from .errors import GpijaxError, PolicyFileError
 from .policy_file import PolicyTable, Solution, describe_policy_file, load_policy
 from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE  # the one default (CLI, demo, notebooks)
 from .settings import LOOKUP_MODES as MODES
+from .settings import SolverSettings
 
 __all__ = ["LookupController", "load_policy", "describe_policy_file", "MODES", "DEFAULT_MODE"]
 
@@ -102,16 +101,13 @@ class LookupController:
         self.dt = sc.robot.dt
         self.gamma = sc.cost.gamma
         self.cost = sc.cost
-        self.obstacle_cost = 1000.0
-        solved_margin = 0.0
         try:
-            settings = json.loads(table.attrs.get("settings_json", "{}"))
-            self.obstacle_cost = float(settings.get("obstacle_cost", self.obstacle_cost))
-            solved_margin = float(settings.get("obstacle_margin", 0.0))
-        except (TypeError, ValueError):
-            pass
+            solved = table.settings
+            self.obstacle_cost, solved_margin = solved.obstacle_cost, solved.obstacle_margin
+        except PolicyFileError:  # a table without readable settings: the defaults' cost, no margin
+            self.obstacle_cost, solved_margin = SolverSettings().obstacle_cost, 0.0
         if guard_margin is None:
-            guard_margin = max(solved_margin, 3.0 * max(sc.robot.noise_std[:2]))
+            guard_margin = max(solved_margin, 3.0 * sc.robot.position_noise_std)
         self.guard_margin = float(guard_margin)
         self.R = np.asarray(sc.cost.R, dtype=float)
         self.stage_u = (table.controls**2) @ self.R
@@ -120,6 +116,8 @@ class LookupController:
         h = np.array([d.min() if len(d) else 0.0 for d in steps])
         j = np.arange(-(self.refine - 1), self.refine) / self.refine
         self._offsets = np.stack(np.meshgrid(j * h[0], j * h[1], indexing="ij"), -1).reshape(-1, 2)
+        self._u_lo, self._u_hi = table.controls.min(axis=0), table.controls.max(axis=0)
+        self._far = self.dt * self._u_hi[0]  # the guard's look-ahead: one full-speed step
         self.clamped = 0
         self.steps = 0
 
@@ -167,8 +165,8 @@ class LookupController:
             raise GpijaxError(f"state must be 3 finite numbers (x, y, theta), got {state.tolist()}")
         e = tracking_error(state, ref[t])
         self.steps += 1
-        if self.grid.outside(e):
-            self.clamped += 1
+        off = bool(self.grid.outside(e))
+        self.clamped += off
         if self.mode == "nearest":
             ix, iy, ith = self.grid.nearest_index(e)
             u = tab.controls[tab.policy[t, ix, iy, ith]]
@@ -176,14 +174,13 @@ class LookupController:
             ix, iy, ith, w = self.grid.multilinear(e)
             u = w @ tab.controls[tab.policy[t, ix, iy, ith]]
         else:
-            u = self._best(t, state, e, tab.controls, self.stage_u)
+            u = self._best(t, state, e, off, tab.controls, self.stage_u)
             if self.refine > 1:
-                lo, hi = tab.controls.min(axis=0), tab.controls.max(axis=0)
-                cand = np.clip(u + self._offsets, lo, hi)
-                u = self._best(t, state, e, cand, cand**2 @ self.R)
+                cand = np.clip(u + self._offsets, self._u_lo, self._u_hi)
+                u = self._best(t, state, e, off, cand, cand**2 @ self.R)
         return float(u[0]), float(u[1])
 
-    def _best(self, t, state, e, controls, stage_u) -> np.ndarray:
+    def _best(self, t, state, e, off: bool, controls, stage_u) -> np.ndarray:
         """The control of ``controls`` minimising the lookahead score ``J(u)``."""
         ref = self.table.reference
         nxt = error_step(e[None, :], controls, ref[t], ref[t + 1], self.dt)
@@ -193,13 +190,13 @@ class LookupController:
             px = state[0] + step * np.cos(state[2])
             py = state[1] + step * np.sin(state[2])
             score = score + self.obstacle_cost * self.barrier(px, py)
-            if self.guard_ahead > 0 and self.grid.outside(e) and self.world.obstacles:
+            if self.guard_ahead > 0 and off and self.world.obstacles:
                 # off the grid the value knows no obstacles: look one more full-speed step along
                 # the new heading, so the robot does not park facing a disc it cannot back away
                 # from. Discs only: the workspace is convex, so the pull of the extended value
                 # towards the reference never points through a wall (and corners would trap).
                 th = state[2] + self.dt * controls[:, 1]
-                far = self.dt * self.table.controls[:, 0].max()
+                far = self._far
                 ahead = self.barrier(px + far * np.cos(th), py + far * np.sin(th), walls=False)
                 score = score + self.guard_ahead * self.obstacle_cost * ahead
         return controls[int(np.argmin(score))]

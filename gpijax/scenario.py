@@ -77,6 +77,11 @@ class Robot:
     noise_std: tuple[float, float, float] = (0.04, 0.04, 0.004)
 
     @property
+    def position_noise_std(self) -> float:
+        """``σ_p``: the largest standard deviation of the position noise (m per step)."""
+        return float(max(self.noise_std[:2]))
+
+    @property
     def u_lower(self) -> np.ndarray:
         return np.array([self.v_min, self.w_min])
 
@@ -235,12 +240,16 @@ class Cost:
     .. math::
 
         ℓ(e, u) = p̄ᵀ \\operatorname{diag}(Q)\\, p̄ + q (1 - \\cos ē_θ)^2
-                  + q_h \\, 2 (1 - \\cos ē_θ) + uᵀ \\operatorname{diag}(R)\\, u
+                  + q_h \\, 2 (1 - \\cos ē_θ) + q_n \\sqrt{\\lVert p̄ \\rVert^2 + 2 (1 - \\cos ē_θ)}
+                  + uᵀ \\operatorname{diag}(R)\\, u
 
     ``q (1 - cos ē_θ)²`` (the seed's) grows like ``q ē_θ⁴ / 4``: it is flat for small heading
     errors, which the headline metric counts like position errors. ``q_h 2 (1 - cos ē_θ)`` grows
     like ``q_h ē_θ²`` (periodic, bounded by ``4 q_h``), so ``q_h = Q`` weighs a radian of heading
-    like a metre of position. The seed preset has ``q_h = 0``.
+    like a metre of position. ``q_n sqrt(‖p̄‖² + 2 (1 - cos ē_θ))`` is the headline metric's own
+    norm (``2 (1 - cos ē_θ) ≈ ē_θ²``): linear far out and sharp at zero, it pulls small errors to
+    zero much harder than the quadratic terms. The seed preset has ``q_h = q_n = 0``; ``tuned``
+    has ``q_n = 10``.
     """
 
     preset: str = "tuned"

@@ -323,7 +323,19 @@ def test_detour_guess_goes_round_the_disc_on_the_chosen_side():
 
 
 @pytest.mark.parametrize(
-    "field", ["margin", "tightening", "stop_weight", "face_weight", "stop_speed", "slack_weight"]
+    "field",
+    [
+        "margin",
+        "tightening",
+        "stop_weight",
+        "face_weight",
+        "stop_speed",
+        "slack_weight",
+        "terminal_weight",
+        "norm_weight",
+        "norm_eps",
+        "detour_hysteresis",
+    ],
 )
 @pytest.mark.parametrize("value", [float("nan"), float("inf")])
 def test_non_finite_settings_are_refused(field, value):
