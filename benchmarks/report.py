@@ -96,6 +96,13 @@ def _controller_row(name: str, r: dict, step_ms, offline: str) -> dict:
     }
 
 
+def _suite_docs() -> list[dict]:
+    return [d for d in (_load(n)[0] for n in SUITE_RESULTS) if d]
+
+
+SUITE_RESULTS = ("suite_report", "suite_choose_gpi", "suite_choose_cec")
+
+
 def _suite_sections() -> list[tuple[str, str]]:
     """The scenario suite: defaults on the reporting seeds, alternatives on the choosing seeds."""
     from benchmarks.bench_suite import COLUMNS
@@ -330,7 +337,19 @@ def write_report() -> Path:
                 + f"\n\nImport of the lookup controller (no JAX): {lat['import']['lookup_import_s_median']:.3f} s",
             )
         )
-    sections[:0] = _suite_sections()
+    suite = _suite_sections()
+    if suite:
+        dates = sorted({d["machine"]["date"][:10] for d in _suite_docs()})
+        note = (
+            "The scenario-suite sections were run on "
+            + ", ".join(dates)
+            + " with this release's defaults. The sections after them keep the date of their own"
+            " run (in the header above): where that run predates the suite, its GPI and CEC rows"
+            " were measured with the 0.1.0 defaults (the `tuned` cost without q_n, the constant"
+            " 0.2 m CEC margin) and have not been re-run since."
+        )
+        suite.append(("Dates of these results", note))
+    sections[:0] = suite
     for title, body in sections:
         out += [f"## {title}", "", body, ""]
     REPORT.write_text("\n".join(out))
