@@ -28,3 +28,21 @@ def tiny_scenario():
 
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+
+
+def _copy_and_edit(src, dst, edit):
+    """Copy the HDF5 file ``src`` to ``dst`` and apply ``edit(h5py.File)`` to the copy."""
+    import shutil
+
+    import h5py
+
+    shutil.copyfile(src, dst)
+    with h5py.File(dst, "a") as f:
+        edit(f)
+    return dst
+
+
+@pytest.fixture
+def copy_and_edit():
+    """A crafted copy of a policy file: ``copy_and_edit(src, dst, edit) -> dst``."""
+    return _copy_and_edit

@@ -10,7 +10,6 @@ from __future__ import annotations
 import errno
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -540,13 +539,6 @@ def test_cache_write_failure_in_library(tmp_path, monkeypatch, tiny, readonly):
 # ----------------------------------------------------------------------------- policy files
 
 
-def _craft(src, dst, edit):
-    shutil.copyfile(src, dst)
-    with h5py.File(dst, "a") as f:
-        edit(f)
-    return dst
-
-
 def _replace(key, make):
     def edit(f):
         old = f[key][()]
@@ -636,8 +628,8 @@ POLICY_CASES = [
 @pytest.mark.parametrize(
     "culprit,edit", POLICY_CASES, ids=[f"{i}-{c[0]}" for i, c in enumerate(POLICY_CASES)]
 )
-def test_bad_policy_file_not_served(capsys, tmp_path, policy, culprit, edit):
-    p = _craft(policy, tmp_path / "bad.h5", edit)
+def test_bad_policy_file_not_served(capsys, tmp_path, policy, culprit, edit, copy_and_edit):
+    p = copy_and_edit(policy, tmp_path / "bad.h5", edit)
     bad(capsys, culprit, "simulate", "--controller", "gpi", "--policy", p, *TINY, *SHORT)
 
 
@@ -648,8 +640,8 @@ INFO_CASES += [("scenario is unreadable", _setattr("scenario_toml", "[robot\n"))
 @pytest.mark.parametrize(
     "culprit,edit", INFO_CASES, ids=[f"{i}-{c[0]}" for i, c in enumerate(INFO_CASES)]
 )
-def test_info_on_bad_policy_file(capsys, tmp_path, policy, culprit, edit):
-    p = _craft(policy, tmp_path / "bad.h5", edit)
+def test_info_on_bad_policy_file(capsys, tmp_path, policy, culprit, edit, copy_and_edit):
+    p = copy_and_edit(policy, tmp_path / "bad.h5", edit)
     bad(capsys, culprit, "info", p)
 
 
@@ -688,11 +680,15 @@ def test_other_scenario_refused(capsys, policy):
     )
 
 
-def test_good_policy_served_with_the_requested_scenario(capsys, tmp_path, policy, tiny):
+def test_good_policy_served_with_the_requested_scenario(
+    capsys, tmp_path, policy, tiny, copy_and_edit
+):
     rc, out, err = cli(capsys, "info", policy)
     assert rc == 0 and "5x5x8" in out, err
     # the file's scenario text is not what the controller uses: the requested scenario is
-    p = _craft(policy, tmp_path / "odd.h5", _setattr("scenario_toml", "[robot]\ndt = 0.25\n"))
+    p = copy_and_edit(
+        policy, tmp_path / "odd.h5", _setattr("scenario_toml", "[robot]\ndt = 0.25\n")
+    )
     tab = load_policy(p, scenario=tiny)
     assert tab.scenario == tiny
     rc, out, err = cli(capsys, "simulate", "--controller", "gpi", "--policy", p, *TINY, *SHORT)
@@ -712,11 +708,13 @@ def test_good_policy_served_with_the_requested_scenario(capsys, tmp_path, policy
     assert rc == 0, err
 
 
-def test_crafted_cache_entry_is_resolved_not_served(capsys, tmp_path, monkeypatch, policy, tiny):
+def test_crafted_cache_entry_is_resolved_not_served(
+    capsys, tmp_path, monkeypatch, policy, tiny, copy_and_edit
+):
     monkeypatch.setenv("GPIJAX_CACHE", str(tmp_path / "cache"))
     target = cache_path(tiny, SETTINGS)
     target.parent.mkdir()
-    _craft(policy, target, _replace("controls", lambda a: a * 100.0))
+    copy_and_edit(policy, target, _replace("controls", lambda a: a * 100.0))
     with pytest.raises(PolicyFileError, match="/controls"):
         load_policy(target, scenario=tiny, settings=SETTINGS)
     rc, out, err = cli(capsys, "solve", "--quiet", *GRID, *TINY)

@@ -1,7 +1,6 @@
 import subprocess
 import sys
 
-import h5py
 import numpy as np
 import pytest
 
@@ -34,36 +33,27 @@ def test_round_trip(solved):
     assert tab.scenario == s
 
 
-def _copy_and_edit(src, dst, edit):
-    import shutil
-
-    shutil.copyfile(src, dst)
-    with h5py.File(dst, "a") as f:
-        edit(f)
-    return dst
-
-
-def test_missing_dataset(solved, tmp_path):
-    p = _copy_and_edit(solved[2], tmp_path / "m.h5", lambda f: f.__delitem__("value"))
+def test_missing_dataset(solved, tmp_path, copy_and_edit):
+    p = copy_and_edit(solved[2], tmp_path / "m.h5", lambda f: f.__delitem__("value"))
     with pytest.raises(PolicyFileError, match="missing dataset /value"):
         load_policy(p)
 
 
-def test_wrong_shape(solved, tmp_path):
+def test_wrong_shape(solved, tmp_path, copy_and_edit):
     def edit(f):
         del f["policy"]
         f["policy"] = np.zeros((3, 5, 5, 8), np.int16)
 
-    p = _copy_and_edit(solved[2], tmp_path / "s.h5", edit)
+    p = copy_and_edit(solved[2], tmp_path / "s.h5", edit)
     with pytest.raises(PolicyFileError, match="/policy has shape"):
         load_policy(p)
 
 
-def test_bad_control_index(solved, tmp_path):
+def test_bad_control_index(solved, tmp_path, copy_and_edit):
     def edit(f):
         f["policy"][0, 0, 0, 0] = 99
 
-    p = _copy_and_edit(solved[2], tmp_path / "c.h5", edit)
+    p = copy_and_edit(solved[2], tmp_path / "c.h5", edit)
     with pytest.raises(PolicyFileError, match="control indices outside"):
         load_policy(p)
 
