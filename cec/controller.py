@@ -74,6 +74,7 @@ class CECController:
         self._lam_x = None
         self._lam_g = None
         self.last_stats: dict = {}
+        self._step_key, self._step_data = None, None
 
     # ------------------------------------------------------------------ helpers
     def parameters(self, k: int, e0: np.ndarray) -> np.ndarray:
@@ -181,12 +182,16 @@ class CECController:
 
         ``x0``: an initial guess (then no multipliers are passed); default: the warm start.
         """
-        e0 = tracking_error(np.asarray(state, dtype=float), self.ref[k % self.T])
-        lbg, ubg = stage_bounds(self.bounds, self.layout, self.scenario, self.settings, state)
+        key = (k, tuple(np.asarray(state, dtype=float)))
+        if self._step_key != key:  # the detour solves of a step share its parameters and bounds
+            e0 = tracking_error(np.asarray(state, dtype=float), self.ref[k % self.T])
+            lbg, ubg = stage_bounds(self.bounds, self.layout, self.scenario, self.settings, state)
+            self._step_key, self._step_data = key, (e0, self.parameters(k, e0), lbg, ubg)
+        e0, p, lbg, ubg = self._step_data
         warm = x0 is None
         args = dict(
             x0=self._initial_guess(k, e0) if warm else x0,
-            p=self.parameters(k, e0),
+            p=p,
             lbx=self.bounds["lbx"],
             ubx=self.bounds["ubx"],
             lbg=lbg,
