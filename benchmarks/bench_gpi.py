@@ -47,51 +47,73 @@ def bench_solve(quick: bool) -> dict:
     return {"solve": row}
 
 
+def jax_sweeps(mdp, devices=None):
+    """The solver's jitted improvement and evaluation on ``mdp``, in the file layout.
+
+    Returns ``(improve(V, old) -> (T V, policy), evaluate(V, policy, n) -> V, n_devices)``, with
+    ``V`` and policies as ``(T, NX, NY, NTH)`` device arrays moved into the solver's layout once.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from gpijax.kernels import kernel_data
+    from gpijax.solver import device_count, operators
+
+    data, shape = kernel_data(mdp)
+    n_dev = device_count(mdp.grid.period, devices)
+    ops = operators(shape, n_dev)
+    data = ops.put(data)
+
+    def inner(a):
+        return jax.device_put(jnp.transpose(jnp.asarray(a), (0, 3, 1, 2)), ops.value_sharding)
+
+    def improve(V, old):
+        return ops.improve(data, V, old)[:2]
+
+    def evaluate(V, pol, n):
+        return ops.evaluate(data, V, pol, n, 0.0)[0]
+
+    return improve, evaluate, inner, n_dev
+
+
 def bench_sweep(quick: bool) -> dict:
     """One improvement sweep (pairs/s) and one evaluation sweep (states/s); NumPy in the same run."""
     import jax
-    import jax.numpy as jnp
 
     from benchmarks.numpy_sweep import numpy_backup_slices
     from gpijax.mdp import build_mdp
     from gpijax.scenario import Scenario
     from gpijax.settings import SolverSettings
-    from gpijax.solver import Kernels
 
     res = (11, 11, 20) if quick else (21, 21, 40)
     mdp = build_mdp(Scenario(), SolverSettings(res=res))
     g = mdp.grid
-    kern = Kernels(mdp)
+    improve, evaluate, inner, n_dev = jax_sweeps(mdp)
     rng = np.random.default_rng(0)
-    V = jnp.asarray(rng.uniform(0, 100, g.shape).astype(np.float32))
-    none = jnp.full(g.shape, -1, jnp.int32)
+    Vh = rng.uniform(0, 100, g.shape).astype(np.float32)
+    V, none = inner(Vh), inner(np.full(g.shape, -1, np.int32))
     pairs = g.n_states * mdp.n_controls
-    imp = timeit(lambda: jax.block_until_ready(kern.improve(V, none)), repeat=3 if quick else 5)
-    _, pol, _ = kern.improve(V, none)
-    idx, prob, lpi = kern.flat_tables(pol)
-    tab = timeit(lambda: jax.block_until_ready(kern.flat_tables(pol)), repeat=3)
+    imp = timeit(lambda: jax.block_until_ready(improve(V, none)), repeat=3 if quick else 5)
+    TV, pol = improve(V, none)
     n_eval = 10
-    ev = timeit(
-        lambda: jax.block_until_ready(kern.evaluate(V, idx, prob, lpi, n_eval, jnp.float32(0))),
-        repeat=3,
-    )
+    ev = timeit(lambda: jax.block_until_ready(evaluate(V, pol, n_eval)), repeat=3)
     # NumPy on a few slices (a whole sweep would take minutes); rate per pair is what compares
     n_np = 2 if quick else 3
-    Vn = np.asarray(V)
-    npt = timeit(lambda: numpy_backup_slices(mdp, Vn, range(n_np)), repeat=1, warmup=0)
+    npt = timeit(lambda: numpy_backup_slices(mdp, Vh, range(n_np)), repeat=1, warmup=0)
     # both produce the same backup on those slices (sanity check of the comparison)
-    ref_v, _ = numpy_backup_slices(mdp, Vn, range(1))
-    jax_v = np.asarray(kern.improve(V, none)[0][0])
+    ref_v, _ = numpy_backup_slices(mdp, Vh, range(1))
+    jax_v = np.transpose(np.asarray(TV[0]), (1, 2, 0))
     agree = float(np.max(np.abs(ref_v[0] - jax_v) / np.maximum(np.abs(ref_v[0]), 1)))
     jax_rate = pairs / imp["median_s"]
     np_rate = n_np * g.states_per_slice * mdp.n_controls / npt["median_s"]
     row = {
         "res": "x".join(map(str, res)),
+        "backend": jax.default_backend(),
+        "devices": n_dev,
         "pairs": pairs,
         "improve_s": imp["median_s"],
         "improve_spread_s": [imp["min_s"], imp["max_s"]],
         "jax_Mpairs_per_s": jax_rate / 1e6,
-        "tables_s": tab["median_s"],
         "eval_sweep_s": ev["median_s"] / n_eval,
         "eval_Mstates_per_s": g.n_states * n_eval / ev["median_s"] / 1e6,
         "numpy_slices_timed": n_np,
@@ -105,6 +127,7 @@ def bench_sweep(quick: bool) -> dict:
             [row],
             [
                 "res",
+                "devices",
                 "improve_s",
                 "jax_Mpairs_per_s",
                 "eval_sweep_s",

@@ -26,12 +26,38 @@ from .settings import SolverSettings
 MAX_ENTRIES = 40_000_000  # T * S * U * K above which export is refused
 
 
-def mdp_arrays(scenario: Scenario, settings: SolverSettings) -> dict:
-    """The dense-indexed MDP as NumPy arrays (``next_index``, ``prob``, ``stage_cost``, ``gamma``)."""
-    import jax.numpy as jnp
+def control_tables(mdp, u: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Transition tables of control ``u`` at every state, in NumPy (float64 rows).
 
+    Returns ``(next_index, prob, stage_cost)`` of shapes ``(T, S, K)``, ``(T, S, K)``, ``(T, S)``;
+    ``next_index`` is global (``t' * S + s'`` with ``t' = t + 1 mod T``).
+    """
+    from .kernels import displacements
+    from .transitions import axis_rows, product_rows
+
+    g = mdp.grid
+    T, S = g.period, g.states_per_slice
+    nw = len(mdp.w)
+    iv, iw = divmod(u, nw)
+    dx, dy, dth = displacements(mdp)  # (T, NTH, NV), (T, NTH, NV), (T, NW)
+    axx, axy, axth = mdp.axes
+    mx = g.ex[None, :, None, None] + dx[:, None, None, :, iv]  # (T, NX, 1, NTH)
+    my = g.ey[None, None, :, None] + dy[:, None, None, :, iv]  # (T, 1, NY, NTH)
+    mth = g.eth[None, None, None, :] + dth[:, iw, None, None, None]  # (T, 1, 1, NTH)
+    shape = (T, g.nx, g.ny, g.nth)
+    ix, wx = (np.broadcast_to(a, shape + a.shape[-1:]) for a in axis_rows(mx, axx, xp=np))
+    iy, wy = (np.broadcast_to(a, shape + a.shape[-1:]) for a in axis_rows(my, axy, xp=np))
+    it, wt = (np.broadcast_to(a, shape + a.shape[-1:]) for a in axis_rows(mth, axth, xp=np))
+    idx, p = product_rows(ix, wx, iy, wy, it, wt, g.ny, g.nth)
+    offset = ((np.arange(T) + 1) % T) * S
+    nxt = idx.reshape(T, S, -1) + offset[:, None, None]
+    cost = (mdp.stage_state + mdp.stage_control[iv, iw]).reshape(T, S)
+    return nxt.astype(np.int32), p.reshape(T, S, -1), cost
+
+
+def mdp_arrays(scenario: Scenario, settings: SolverSettings, mdp=None) -> dict:
+    """The dense-indexed MDP as NumPy arrays (``next_index``, ``prob``, ``stage_cost``, ``gamma``)."""
     from .mdp import build_axes, build_mdp, error_grid
-    from .solver import Kernels
 
     g = error_grid(scenario, settings)  # sizes first, nothing allocated yet
     axes = build_axes(scenario, settings, g)
@@ -45,16 +71,12 @@ def mdp_arrays(scenario: Scenario, settings: SolverSettings) -> dict:
             f"export-mdp: {T}x{S}x{U}x{K} = {T * S * U * K:,} transition entries exceed the limit of "
             f"{MAX_ENTRIES:,}; use a smaller --res or --controls"
         )
-    mdp = build_mdp(scenario, settings)
-    kern = Kernels(mdp)
+    mdp = build_mdp(scenario, settings) if mdp is None else mdp
     nxt = np.zeros((T, S, U, K), np.int32)
     prob = np.zeros((T, S, U, K))
     cost = np.zeros((T, S, U))
     for u in range(U):
-        idx, p, lpi = kern.flat_tables(jnp.full(g.shape, u, jnp.int32))
-        nxt[:, :, u] = np.asarray(idx)
-        prob[:, :, u] = np.asarray(p)
-        cost[:, :, u] = np.asarray(lpi)
+        nxt[:, :, u], prob[:, :, u], cost[:, :, u] = control_tables(mdp, u)
     return {"next_index": nxt, "prob": prob, "stage_cost": cost, "gamma": mdp.gamma, "mdp": mdp}
 
 
@@ -69,8 +91,8 @@ def export_mdp(
 
     check_memory_for(scenario, settings, max_memory_gib)
     arrays = mdp_arrays(scenario, settings)
-    sol = solve(scenario, settings, verbose=False, max_memory_gib=max_memory_gib)
-    mdp = arrays["mdp"]
+    mdp = arrays["mdp"]  # built once: the solver takes the discretized problem
+    sol = solve(mdp, settings, max_memory_gib=max_memory_gib, scenario=scenario)
     T, S = mdp.grid.period, mdp.grid.states_per_slice
     with atomic_path(out, suffix=".h5") as tmp:
         with h5py.File(tmp, "w") as f:

@@ -1,19 +1,26 @@
 r"""Generalized (modified) policy iteration on the time-indexed error grid, in JAX.
 
-For the time-indexed problem ``V_t(e) = min_u ℓ'(t, e, u) + γ E[V_{t+1}(e')]`` (t + 1 mod T):
+For the time-indexed problem ``V_t(e) = min_u ℓ'(t, e, u) + γ E[V_{t+1}(e')]`` (t + 1 mod T),
+each iteration is one jitted **improvement** step and one jitted **evaluation** loop over the
+operators of :mod:`gpijax.kernels` (pure functions of the :class:`~gpijax.kernels.KernelData`
+pytree):
 
-- **improvement** (greedy over every control, every state): one sweep of the Bellman optimality
-  operator. The separable transitions make it dense linear algebra: for each time slice, the θ
-  rows of each ω act on the whole θ axis at once, and the (x, y) rows of each (θ, v) act on the
-  whole x-y slab (``Mx · A · Myᵀ``), so the expectation over all 231 controls of all 17,640
-  states of a slice is three batched matrix products; then ``min`` over controls.
-  Slices are mapped with ``lax.map`` (bounded memory).
-- **evaluation**: up to ``m`` sweeps of the policy's own operator
-  ``V ← ℓ_π + γ P_π V`` on its stored ``(index, probability)`` tables (``lax.while_loop``),
-  stopping early once a sweep changes V by less than ``tol / 10``.
+- improvement: ``V ← T V`` (greedy over every control of every state) and the greedy policy,
+  with the sup-norm residual ``‖T V − V‖∞``, ``‖T V‖∞`` and the share of changed actions
+  computed on the device (one small host transfer per iteration);
+- evaluation: up to ``m = eval_sweeps`` sweeps ``V ← ℓ_π + γ P_π V`` of the new policy, stopping
+  early once a sweep moves V by less than ``tol · ‖T V‖∞ · (1 − γ) / (2γ)`` (the classical
+  bound that makes the greedy policy of V ε-optimal); a policy that did not change is evaluated
+  to that tolerance (up to ``FINAL_SWEEPS``), which makes the step a policy-iteration step.
 
-Stops when the policy is stable and the sup-norm Bellman residual ``‖T V - V‖∞`` is below
-``tol``. ``m = 0`` is value iteration.
+Stops when the policy is stable and the relative residual ``‖T V − V‖∞ / max(1, ‖T V‖∞)`` is
+below ``tol``. ``m = 0`` is value iteration.
+
+**Devices.** The time axis is split over the local devices (``devices``; default all): each
+holds a block of consecutive slices and receives its successor's first slice by a cyclic
+``lax.ppermute`` (a one-slice halo). On CPU, :mod:`gpijax` asks JAX for one CPU device per core
+(:func:`gpijax.devices.configure_cpu_devices`), which is how a solve uses every core. The number
+of devices used is the largest divisor of the period T not above ``devices``.
 
 Example::
 
@@ -25,196 +32,203 @@ Example::
 
 from __future__ import annotations
 
+import functools
 import math
 import time
+from collections.abc import Callable
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
+from .devices import configure_cpu_devices
 from .errors import GpijaxError, LimitError
+from .kernels import (
+    TIE_RTOL,
+    KernelShape,
+    clamped_pairs,
+    evaluate_block,
+    improve_block,
+    kernel_bytes,
+    kernel_data,
+)
 from .mdp import DiscreteMDP, build_axes, build_mdp, error_grid
 from .policy_file import Solution
 from .progress import Progress, progress_callback, report
 from .scenario import Scenario
 from .settings import SolverSettings
-from .transitions import axis_rows, dense_rows, product_rows
+
+configure_cpu_devices()  # before JAX starts its backend (no-op when it already has)
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+from jax import lax  # noqa: E402
 
 GIB = 1024**3
-TIE_RTOL = 1e-6  # relative gap below which two controls count as tied
 FINAL_SWEEPS = 2000  # cap on the evaluation of a stable policy
+__all__ = [
+    "FINAL_SWEEPS",
+    "TIE_RTOL",
+    "Operators",
+    "check_memory",
+    "check_memory_for",
+    "estimate_memory",
+    "estimate_memory_for",
+    "memory_limit",
+    "operators",
+    "solve",
+]
 
 
-# ----------------------------------------------------------------------------- kernels
+# ----------------------------------------------------------------------------- sharding
 
 
-class Kernels:
-    """The jitted improvement, table-building and evaluation functions of one MDP shape."""
+def _shard_map():
+    try:
+        from jax import shard_map  # JAX >= 0.6
 
-    def __init__(self, mdp: DiscreteMDP, batch: int = 1):
-        self.mdp = mdp
-        g = mdp.grid
-        self.ex = jnp.asarray(g.ex, jnp.float32)
-        self.ey = jnp.asarray(g.ey, jnp.float32)
-        self.eth = jnp.asarray(g.eth, jnp.float32)
-        self.vv = jnp.asarray(mdp.v, jnp.float32)
-        self.ww = jnp.asarray(mdp.w, jnp.float32)
-        self.ref = jnp.asarray(mdp.reference, jnp.float32)
-        self.ls = jnp.asarray(mdp.stage_state)
-        self.lu = jnp.asarray(mdp.stage_control)
-        self.batch = batch
-        self.improve = jax.jit(self._improve)
-        self.flat_tables = jax.jit(self._flat_tables)
-        self.evaluate = jax.jit(self._evaluate)
+        return functools.partial(shard_map, check_vma=False)
+    except ImportError:  # pragma: no cover - older JAX
+        from jax.experimental.shard_map import shard_map
 
-    # --- improvement -------------------------------------------------------------------
-    def _backup_slice(self, args):
-        """Greedy backup of one time slice: min over all controls of ℓ + γ E[V_{t+1}].
+        return functools.partial(shard_map, check_rep=False)
 
-        Layout (the fastest of those measured on CPU): θ rows as a dense (NW, NTH, NTH)
-        operator; y rows as one batched matmul per θ node over every v; x rows (K1 taps) as
-        gathers along the x axis; then a running min over the controls.
-        """
-        Vnext, old, ls_t, ref_t, ref_t1 = args
-        old = jnp.transpose(old, (2, 1, 0))  # previous policy, as (NTH, NY, NX)
-        mdp, (axx, axy, axth) = self.mdp, self.mdp.axes
-        nx, ny, nth = mdp.grid.slice_shape
-        nv, nw = len(mdp.v), len(mdp.w)
-        dt = mdp.dt
-        # θ: one dense operator per ω on the whole θ axis -> A[i, b, a, w]
-        mth = self.eth[None, :] + dt * self.ww[:, None] + (ref_t[2] - ref_t1[2])
-        Mth = dense_rows(*axis_rows(mth, axth), nth)  # (NW, NTH, NTH')
-        A = jnp.einsum("wij,abj->ibaw", Mth, Vnext).reshape(nth, ny, nx * nw)
-        # y: rows per (θ node, v), one matmul per θ node -> Z[i, v, y, a, w]
-        head = self.eth + ref_t[2]
-        dx = dt * self.vv[None, :] * jnp.cos(head)[:, None] + (ref_t[0] - ref_t1[0])  # (NTH, NV)
-        dy = dt * self.vv[None, :] * jnp.sin(head)[:, None] + (ref_t[1] - ref_t1[1])
-        mx = self.ex[None, None, :] + dx[..., None]  # (NTH, NV, NX)
-        my = self.ey[None, None, :] + dy[..., None]
-        My = dense_rows(*axis_rows(my, axy), ny)  # (NTH, NV, NY, NY')
-        Z = jnp.matmul(My.reshape(nth, nv * ny, ny), A).reshape(nth, nv, ny, nx, nw)
-        # x: K1-tap rows per (θ node, v, x) as gathers along a -> B[i, v, y, x, w]
-        ix, wx = axis_rows(mx, axx)  # (NTH, NV, NX, K1)
-        B = 0.0
-        for k in range(axx.width):
-            take = jnp.take_along_axis(Z, ix[..., k][:, :, None, :, None], axis=3)
-            B = B + wx[..., k][:, :, None, :, None] * take
-        Q = mdp.gamma * B + self.lu[None, :, None, None, :]  # (NTH, NV, NY, NX, NW)
-        # min over every control as a running elementwise min: XLA:CPU fuses each control's
-        # gathers into it, where a reduce over the short control axes was 4x slower (measured).
-        val, best = Q[:, 0, :, :, 0], jnp.zeros((nth, ny, nx), jnp.int32)
-        q_old = jnp.full((nth, ny, nx), jnp.inf, Q.dtype)
-        for iv in range(nv):
-            for iw in range(nw):
-                u = iv * nw + iw
-                q = Q[:, iv, :, :, iw]
-                better = q < val
-                val = jnp.where(better, q, val)
-                best = jnp.where(better, u, best)
-                q_old = jnp.where(old == u, q, q_old)
-        # keep the previous action on (float32) ties, so a converged policy stops changing
-        tie = q_old <= val + TIE_RTOL * jnp.maximum(jnp.abs(val), 1.0)
-        best = jnp.where(tie, old, best)
-        # pairs whose mean leaves the position grid (clamped): count per (θ, v), times NW
-        ox = jnp.sum(jnp.abs(mx) > mdp.grid.extent, axis=-1)
-        oy = jnp.sum(jnp.abs(my) > mdp.grid.extent, axis=-1)
-        clamped = jnp.sum(nx * ny - (nx - ox) * (ny - oy)) * nw
-        return jnp.transpose(val, (2, 1, 0)) + ls_t, jnp.transpose(best, (2, 1, 0)), clamped
 
-    def _improve(self, V, policy):
-        """One improvement sweep: ``(T V, greedy policy, clamped pair count)``.
+def device_count(period: int, devices: int | None = None) -> int:
+    """Devices a solve of period T uses: the largest divisor of T not above ``devices``."""
+    n = len(jax.local_devices()) if devices is None else int(devices)
+    if n < 1:
+        raise GpijaxError(f"devices must be at least 1, got {devices}")
+    n = min(n, len(jax.local_devices()), period)
+    return max(d for d in range(1, n + 1) if period % d == 0)
 
-        Where the previous ``policy``'s action is within a float32 tie of the minimum it is kept
-        (pass -1 everywhere for a fresh start).
-        """
-        Vnext = jnp.roll(V, -1, axis=0)
-        val, pol, clamped = jax.lax.map(
-            self._backup_slice,
-            (Vnext, policy, self.ls, self.ref[:-1], self.ref[1:]),
-            batch_size=self.batch,
+
+class Operators:
+    """The jitted improvement and evaluation of one kernel shape on ``n_dev`` devices."""
+
+    def __init__(self, shape: KernelShape, n_dev: int):
+        from jax.sharding import Mesh, NamedSharding
+        from jax.sharding import PartitionSpec as P
+
+        self.shape, self.n_dev = shape, n_dev
+        mesh = Mesh(np.array(jax.local_devices()[:n_dev]), ("time",))
+        self.mesh = mesh
+        T_ = P("time")
+        self._spec = lambda data: jax.tree_util.tree_map(lambda _: T_, data)._replace(lu=P())
+        self.sharding = lambda spec: jax.tree_util.tree_map(
+            lambda s: NamedSharding(mesh, s), spec, is_leaf=lambda s: isinstance(s, P)
         )
-        return val, pol, jnp.sum(clamped)
+        self.value_sharding = NamedSharding(mesh, T_)
+        smap = _shard_map()
+        perm = [(i, (i - 1) % n_dev) for i in range(n_dev)]
 
-    # --- policy tables -----------------------------------------------------------------
-    def _tables_slice(self, args):
-        pol_t, ls_t, ref_t, ref_t1 = args
-        mdp, (axx, axy, axth) = self.mdp, self.mdp.axes
-        nw = len(mdp.w)
-        nx, ny, nth = mdp.grid.slice_shape
-        iv, iw = pol_t // nw, pol_t % nw
-        v, w = self.vv[iv], self.ww[iw]
-        head = self.eth[None, None, :] + ref_t[2]
-        mx = self.ex[:, None, None] + mdp.dt * v * jnp.cos(head) + (ref_t[0] - ref_t1[0])
-        my = self.ey[None, :, None] + mdp.dt * v * jnp.sin(head) + (ref_t[1] - ref_t1[1])
-        mth = self.eth[None, None, :] + mdp.dt * w + (ref_t[2] - ref_t1[2])
-        idx, p = product_rows(
-            *axis_rows(mx, axx), *axis_rows(my, axy), *axis_rows(mth, axth), ny, nth
-        )
-        lpi = ls_t + self.lu[iv, iw]
-        return idx.reshape(nx * ny * nth, -1), p.reshape(nx * ny * nth, -1), lpi.reshape(-1)
+        def successor(Vb):
+            """Each slice's successor V_{t+1} within the block, with a one-slice halo."""
+            if n_dev == 1:
+                return jnp.roll(Vb, -1, axis=0)
+            nxt = lax.ppermute(Vb[:1], "time", perm=perm)
+            return jnp.concatenate([Vb[1:], nxt], axis=0)
 
-    def _tables(self, policy):
-        """The policy's transition tables ``(T, S, K)``: next-state index within slice t+1, prob, ℓ_π."""
-        return jax.lax.map(
-            self._tables_slice,
-            (policy, self.ls, self.ref[:-1], self.ref[1:]),
-            batch_size=self.batch,
-        )
+        def improve_local(data, V, policy):
+            TV, pol = improve_block(data, successor(V), policy, shape)
+            stats = jnp.stack(
+                [
+                    jnp.max(jnp.abs(TV - V)),
+                    jnp.max(jnp.abs(TV)),
+                    jnp.sum(pol != policy).astype(jnp.float32),
+                ]
+            )
+            stats = jnp.stack(
+                [lax.pmax(stats[0], "time"), lax.pmax(stats[1], "time"), lax.psum(stats[2], "time")]
+            )
+            return TV, pol, stats
 
-    def _flat_tables(self, policy):
-        """As :meth:`_tables` but with indices into the flattened value array ``V.ravel()``."""
-        idx, p, lpi = self._tables(policy)
-        T, S = idx.shape[:2]
-        offset = ((jnp.arange(T, dtype=jnp.int32) + 1) % T) * S
-        return idx + offset[:, None, None], p, lpi
+        def evaluate_local(data, V, policy, max_sweeps, tol):
+            def cond(c):
+                n, _, delta = c
+                return (n < max_sweeps) & (delta >= tol)
 
-    # --- evaluation --------------------------------------------------------------------
-    def _evaluate(self, V, gidx, prob, lpi, max_sweeps, tol):
-        """Up to ``max_sweeps`` sweeps of ``V ← ℓ_π + γ P_π V``; stop when a sweep moves V < tol.
+            def body(c):
+                n, Vb, _ = c
+                Vn = evaluate_block(data, successor(Vb), policy, shape)
+                return n + 1, Vn, lax.pmax(jnp.max(jnp.abs(Vn - Vb)), "time")
 
-        ``gidx`` indexes the flattened value array (see :meth:`_flat_tables`).
-        """
-        gamma = self.mdp.gamma
+            n, Vb, delta = lax.while_loop(cond, body, (0, V, jnp.float32(jnp.inf)))
+            return Vb, n, delta
 
-        def cond(c):
-            n, _, delta = c
-            return (n < max_sweeps) & (delta >= tol)
+        self._improve_local, self._evaluate_local = improve_local, evaluate_local
+        self._smap, self._P = smap, P
+        self._compiled = {}
 
-        def body(c):
-            n, Vf, _ = c
-            Vn = lpi + gamma * jnp.sum(prob * Vf.reshape(-1)[gidx], axis=-1)
-            return n + 1, Vn, jnp.max(jnp.abs(Vn - Vf))
+    def _fns(self, data):
+        key = jax.tree_util.tree_structure(data)
+        if key not in self._compiled:
+            P, mesh = self._P, self.mesh
+            dspec, T_ = self._spec(data), P("time")
+            imp = self._smap(
+                self._improve_local,
+                mesh=mesh,
+                in_specs=(dspec, T_, T_),
+                out_specs=(T_, T_, P()),
+            )
+            ev = self._smap(
+                self._evaluate_local,
+                mesh=mesh,
+                in_specs=(dspec, T_, T_, P(), P()),
+                out_specs=(T_, P(), P()),
+            )
+            self._compiled[key] = (jax.jit(imp), jax.jit(ev))
+        return self._compiled[key]
 
-        T, S = lpi.shape
-        n, Vf, delta = jax.lax.while_loop(cond, body, (0, V.reshape(T, S), jnp.float32(jnp.inf)))
-        return Vf.reshape(V.shape), n, delta
+    def put(self, data):
+        """Place :class:`KernelData` (NumPy) on the devices, sharded along time."""
+        return jax.device_put(data, self.sharding(self._spec(data)))
+
+    def improve(self, data, V, policy):
+        """``(T V, greedy policy, [‖T V − V‖∞, ‖T V‖∞, changed count])``."""
+        return self._fns(data)[0](data, V, policy)
+
+    def evaluate(self, data, V, policy, max_sweeps: int, tol: float):
+        """Up to ``max_sweeps`` sweeps of ``V ← ℓ_π + γ P_π V``; stop when one moves V < tol."""
+        return self._fns(data)[1](data, V, policy, jnp.int32(max_sweeps), jnp.float32(tol))
+
+
+@functools.lru_cache(maxsize=16)
+def operators(shape: KernelShape, n_dev: int = 1) -> Operators:
+    """The :class:`Operators` of a kernel shape (cached: repeated solves reuse compiled code)."""
+    return Operators(shape, n_dev)
 
 
 # ----------------------------------------------------------------------------- memory
 
 
-def _estimate(n_states: int, states_per_slice: int, K: int, U: int, batch: int = 2) -> int:
-    tables = n_states * K * 8 + n_states * K * 4  # index + probability, plus the gathered values
-    values = 8 * n_states * 4  # V, T V, ℓ_π, policy, copies across the loop
-    slab = states_per_slice * U * 4  # one slice's Q for every control
-    temps = batch * 4 * slab
+def _estimate(T: int, nx: int, ny: int, nth: int, nv: int, nw: int, K1: int) -> int:
+    """Peak bytes of a solve, from its sizes alone (nothing allocated)."""
+    n_states = T * nx * ny * nth
+    values = 12 * n_states * 4  # V, T V, policies, ℓ, tiled successors, the MDP's float64 cost
+    data = kernel_bytes((T, nx, ny, nth), nv, nw, K1)
+    host = 3 * data // 2  # the float64 rows the kernel data is cast from (transient)
+    nwp = -(-nw // 8) * 8
+    per_slice = nx * ny * nth * (3 * nwp + 8 * K1 * K1) * 4  # one evaluation slice
     base = 450 * 1024**2  # JAX runtime and compiled code
-    return int(tables + values + temps + base)
+    return int(values + data + host + per_slice + base)
 
 
-def estimate_memory(mdp: DiscreteMDP, batch: int = 2) -> int:
-    """Estimated peak bytes of a solve: policy tables, value arrays and per-slice temporaries."""
+def _sizes(mdp: DiscreteMDP) -> tuple[int, ...]:
     g = mdp.grid
-    return _estimate(g.n_states, g.states_per_slice, mdp.K, mdp.n_controls, batch)
+    K1 = max(ax.width for ax in mdp.axes)
+    return (g.period, g.nx, g.ny, g.nth, len(mdp.v), len(mdp.w), K1)
 
 
-def estimate_memory_for(scenario: Scenario, settings: SolverSettings, batch: int = 2) -> int:
+def estimate_memory(mdp: DiscreteMDP) -> int:
+    """Estimated peak bytes of solving ``mdp``: value arrays, kernel data, temporaries."""
+    return _estimate(*_sizes(mdp))
+
+
+def estimate_memory_for(scenario: Scenario, settings: SolverSettings) -> int:
     """:func:`estimate_memory` of the MDP that ``(scenario, settings)`` would build, allocating nothing."""
     g = error_grid(scenario, settings)
     axes = build_axes(scenario, settings, g)
-    K = axes[0].width * axes[1].width * axes[2].width
-    U = settings.controls[0] * settings.controls[1]
-    return _estimate(g.n_states, g.states_per_slice, K, U, batch)
+    K1 = max(ax.width for ax in axes)
+    return _estimate(g.period, g.nx, g.ny, g.nth, *settings.controls, K1)
 
 
 def available_memory() -> int:
@@ -229,9 +243,25 @@ def available_memory() -> int:
     return 4 * GIB
 
 
+def device_memory() -> int | None:
+    """Free bytes on the first accelerator (``memory_stats``), or None on CPU / when unknown."""
+    dev = jax.local_devices()[0]
+    if dev.platform == "cpu":
+        return None
+    try:
+        stats = dev.memory_stats() or {}
+        return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))
+    except (KeyError, TypeError, ValueError, RuntimeError):
+        return None
+
+
 def memory_limit(max_memory_gib: float | None = None) -> float:
-    """The limit in bytes: ``max_memory_gib`` (a positive finite number) or the available memory."""
+    """The limit in bytes: ``max_memory_gib`` (a positive finite number), else the available
+    memory (host memory; on an accelerator, the device's free memory times the devices used)."""
     if max_memory_gib is None:
+        dev = device_memory()
+        if dev is not None:
+            return float(dev * len(jax.local_devices()))
         return float(available_memory())
     if isinstance(max_memory_gib, bool) or not isinstance(max_memory_gib, (int, float)):
         raise GpijaxError(f"--max-memory must be a number of GiB, got {max_memory_gib!r}")
@@ -292,56 +322,79 @@ class _Progress:
 
 
 def solve(
-    scenario: Scenario,
+    problem: Scenario | DiscreteMDP,
     settings: SolverSettings | None = None,
     verbose: bool = False,
     max_memory_gib: float | None = None,
     progress: Progress | None = None,
+    *,
+    callback: Callable[[dict], None] | None = None,
+    devices: int | None = None,
+    scenario: Scenario | None = None,
 ) -> Solution:
     """Solve the discretized problem by modified policy iteration (quiet unless asked).
 
     Progress lines (a header, one line per improvement with a progress bar, a summary) go to the
-    ``gpijax`` logger at level INFO and to ``progress``, if given.
+    ``gpijax`` logger at level INFO and to ``progress``, if given; ``callback`` receives each
+    iteration's record (the dicts of ``Solution.history``) as it completes.
 
     Args:
-        scenario: the problem (reference, robot, world, cost).
+        problem: a :class:`~gpijax.scenario.Scenario` (discretized here, after the memory check)
+            or an already built :class:`~gpijax.mdp.DiscreteMDP`.
         settings: grid, controls, transition model and stopping rule (default
-            ``SolverSettings()``).
+            ``SolverSettings()``; for an MDP, the settings it was built with).
         verbose: shorthand for ``progress=print_progress`` (the lines to stderr).
         max_memory_gib: refuse when the estimated peak exceeds this (default: available memory).
         progress: called with each progress line.
+        callback: called with each iteration's record.
+        devices: split the time axis over at most this many local devices (default: all).
+        scenario: the scenario an MDP was built from (recorded in the solution's provenance).
 
     Returns:
         :class:`~gpijax.policy_file.Solution`, carrying ``scenario`` and ``settings``.
     """
     settings = SolverSettings() if settings is None else settings
     t_start = time.perf_counter()
-    need = check_memory_for(scenario, settings, max_memory_gib)  # before any allocation
-    mdp = build_mdp(scenario, settings)
+    if isinstance(problem, DiscreteMDP):
+        mdp = problem
+        need = check_memory(mdp, max_memory_gib)
+    else:
+        scenario = problem
+        need = check_memory_for(scenario, settings, max_memory_gib)  # before any allocation
+        mdp = build_mdp(scenario, settings)
     g = mdp.grid
+    n_dev = device_count(g.period, devices)
     prog = _Progress(progress_callback(progress, verbose), settings.tol, settings.max_iter)
+    backend = jax.default_backend()
     prog.line(
         f"gpijax solve: {g.nx}x{g.ny}x{g.nth} x T={g.period} = {g.n_states:,} states, "
         f"{mdp.n_controls} controls, {g.n_states * mdp.n_controls / 1e6:.0f} M pairs, "
-        f"K={mdp.K} ({settings.transition}), est. peak {need / GIB:.2f} GiB"
+        f"K={mdp.K} ({settings.transition}), est. peak {need / GIB:.2f} GiB, "
+        f"{n_dev} {backend} device{'s' if n_dev > 1 else ''}"
     )
-    kern = Kernels(mdp)
-    V = jnp.zeros(g.shape, jnp.float32)
-    policy = jnp.full(g.shape, -1, jnp.int32)
-    timings = {"improve": 0.0, "tables": 0.0, "evaluate": 0.0}
+    t0 = time.perf_counter()
+    host_data, shape = kernel_data(mdp)
+    clamped = clamped_pairs(mdp) / (g.n_states * mdp.n_controls)
+    ops = operators(shape, n_dev)
+    data = ops.put(host_data)
+    del host_data
+    t_setup = time.perf_counter() - t0
+    inner = (g.period, g.nth, g.nx, g.ny)
+    V = jax.device_put(jnp.zeros(inner, jnp.float32), ops.value_sharding)
+    policy = jax.device_put(jnp.full(inner, -1, jnp.int32), ops.value_sharding)
+    timings = {"setup": t_setup, "improve": 0.0, "evaluate": 0.0}
     history: list[dict] = []
     converged = False
-    clamped = 0.0
+    gamma = mdp.gamma
+    final_sweeps = FINAL_SWEEPS if settings.eval_sweeps > 0 else 0
     for it in range(1, settings.max_iter + 1):
         t0 = time.perf_counter()
-        TV, new_policy, n_clamped = kern.improve(V, policy)
-        TV.block_until_ready()
+        TV, new_policy, stats = ops.improve(data, V, policy)
+        residual, norm, n_changed = (float(x) for x in np.asarray(stats))
         t_imp = time.perf_counter() - t0
-        residual = float(jnp.max(jnp.abs(TV - V)))
-        scale = max(1.0, float(jnp.max(jnp.abs(TV))))
+        scale = max(1.0, norm)
         rel = residual / scale
-        changed = float(jnp.mean(new_policy != policy))
-        clamped = float(n_clamped) / (g.n_states * mdp.n_controls)
+        changed = n_changed / g.n_states
         policy, V = new_policy, TV
         timings["improve"] += t_imp
         rec = {
@@ -351,37 +404,30 @@ def solve(
             "changed": changed,
             "improve_s": t_imp,
         }
-        if changed == 0.0 and rel < settings.tol:
-            converged = True
-            rec.update(eval_sweeps=0, eval_delta=0.0, tables_s=0.0, evaluate_s=0.0)
-        elif settings.eval_sweeps > 0:
-            # a stable policy is evaluated to the tolerance (a policy-iteration step)
-            sweeps = settings.eval_sweeps if changed > 0.0 else FINAL_SWEEPS
-            g_ = mdp.gamma
-            eval_tol = jnp.float32(settings.tol * scale * (1.0 - g_) / (2.0 * g_))
+        converged = changed == 0.0 and rel < settings.tol
+        sweeps = 0 if converged else (settings.eval_sweeps if changed > 0.0 else final_sweeps)
+        if sweeps > 0:
+            eval_tol = settings.tol * scale * (1.0 - gamma) / (2.0 * gamma)
             t1 = time.perf_counter()
-            idx, prob, lpi = kern.flat_tables(policy)
-            prob.block_until_ready()
-            t2 = time.perf_counter()
-            V, n_sw, delta = kern.evaluate(V, idx, prob, lpi, sweeps, eval_tol)
-            V.block_until_ready()
-            t3 = time.perf_counter()
-            del idx, prob, lpi
-            timings["tables"] += t2 - t1
-            timings["evaluate"] += t3 - t2
-            rec.update(
-                eval_sweeps=int(n_sw), eval_delta=float(delta), tables_s=t2 - t1, evaluate_s=t3 - t2
-            )
+            V, n_sw, delta = ops.evaluate(data, V, policy, sweeps, eval_tol)
+            n_sw, delta = int(n_sw), float(delta)
+            t_ev = time.perf_counter() - t1
+            timings["evaluate"] += t_ev
+            rec.update(eval_sweeps=n_sw, eval_delta=delta, evaluate_s=t_ev)
         else:
-            rec.update(eval_sweeps=0, eval_delta=0.0, tables_s=0.0, evaluate_s=0.0)
+            rec.update(eval_sweeps=0, eval_delta=0.0, evaluate_s=0.0)
         rec["elapsed_s"] = time.perf_counter() - t_start
         history.append(rec)
+        if callback is not None:
+            callback(dict(rec))
         prog.line(
             f"  iter {it:3d}  residual {residual:10.4g} (rel {rel:8.2e})  changed {100 * changed:6.2f}%  "
-            f"eval {rec['eval_sweeps']:3d} sweeps  {rec['elapsed_s']:7.1f} s  {prog.bar(it, rel)}"
+            f"eval {rec['eval_sweeps']:4d} sweeps  {rec['elapsed_s']:7.1f} s  {prog.bar(it, rel)}"
         )
         if converged:
             break
+    value = np.ascontiguousarray(np.transpose(np.asarray(V), (0, 2, 3, 1)))
+    pol = np.ascontiguousarray(np.transpose(np.asarray(policy), (0, 2, 3, 1)))
     timings["total"] = time.perf_counter() - t_start
     if history:
         # the first improvement includes compilation; report it apart
@@ -392,8 +438,8 @@ def solve(
         f"{100 * clamped:.2f}% of pairs clamped at the grid edge"
     )
     return Solution(
-        policy=np.asarray(policy),
-        value=np.asarray(V),
+        policy=pol,
+        value=value,
         mdp=mdp,
         history=history,
         converged=converged,

@@ -1,6 +1,5 @@
 """The solver against an exact policy iteration written independently (dense NumPy)."""
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -8,7 +7,22 @@ from gpijax.errors import GpijaxError
 from gpijax.mdp import build_mdp
 from gpijax.mdp_export import mdp_arrays
 from gpijax.settings import SolverSettings
-from gpijax.solver import Kernels, check_memory, estimate_memory, solve
+from gpijax.solver import check_memory, estimate_memory, solve
+
+
+def improve_once(mdp, V, old=None):
+    """One improvement sweep through the solver's operators, in the file layout (T, NX, NY, NTH)."""
+    from gpijax.kernels import kernel_data
+    from gpijax.solver import operators
+
+    data, shape = kernel_data(mdp)
+    ops = operators(shape, 1)
+    to_inner = lambda a: np.ascontiguousarray(np.transpose(a, (0, 3, 1, 2)))  # noqa: E731
+    old = np.full(V.shape, -1, np.int32) if old is None else old
+    TV, pol, _ = ops.improve(ops.put(data), to_inner(V), to_inner(old))
+    back = lambda a: np.transpose(np.asarray(a), (0, 2, 3, 1))  # noqa: E731
+    return back(TV), back(pol)
+
 
 TINY = dict(res=(5, 5, 8), controls=(3, 3), extent=1.0, eval_sweeps=10, tol=1e-6)
 
@@ -56,18 +70,18 @@ def test_matches_exact_policy_iteration(tiny_scenario, transition):
 
 
 def test_improvement_kernel_equals_table_backup(tiny_scenario):
-    """The separable (matmul + gather) backup equals min_u ℓ + γ Σ p V[next] from the tables."""
+    """The shift-structured backup equals min_u ℓ + γ Σ p V[next] from the (NumPy) tables."""
     settings = SolverSettings(**TINY)
     arr = mdp_arrays(tiny_scenario, settings)
     mdp = arr["mdp"]
     rng = np.random.default_rng(0)
     V = rng.uniform(0, 100, size=mdp.grid.shape).astype(np.float32)
-    TV, pol, _ = Kernels(mdp).improve(jnp.asarray(V), jnp.full(mdp.grid.shape, -1, jnp.int32))
+    TV, pol = improve_once(mdp, V)
     T, S = mdp.grid.period, mdp.grid.states_per_slice
     Q = arr["stage_cost"] + mdp.gamma * np.sum(
         arr["prob"] * V.reshape(-1)[arr["next_index"]], axis=-1
     )
-    np.testing.assert_allclose(np.asarray(TV).reshape(T, S), Q.min(-1), rtol=2e-6)
+    np.testing.assert_allclose(TV.reshape(T, S), Q.min(-1), rtol=2e-6)
     q_at = np.take_along_axis(Q, np.asarray(pol).reshape(T, S, 1), axis=-1)[..., 0]
     np.testing.assert_allclose(q_at, Q.min(-1), rtol=2e-6)
 
@@ -102,6 +116,9 @@ def test_memory_estimate_refuses_big_grids():
     from gpijax.scenario import Scenario
 
     mdp = build_mdp(Scenario(), SolverSettings(res=(41, 41, 80)))
-    assert estimate_memory(mdp) > 4 * 1024**3  # 13.4 M states x K=27 transition pairs
+    # no transition tables: 13.4 M states cost a few value-sized arrays and the axis rows, far
+    # below the 4.3 GB that the policy's (index, probability) tables alone would take
+    n = mdp.grid.n_states
+    assert 12 * n * 4 < estimate_memory(mdp) < n * mdp.K * 12
     with pytest.raises(GpijaxError, match="estimated peak memory .* exceeds"):
         check_memory(mdp, max_memory_gib=1.0)

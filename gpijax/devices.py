@@ -1,0 +1,58 @@
+"""How many devices JAX sees on a CPU-only machine: one per core, so a solve uses every core.
+
+XLA:CPU runs one device's program on one thread pool; splitting the host into one device per
+core and the time axis over them (see :mod:`gpijax.solver`) measured about 3x faster than one
+device on a 2-core machine (the single device's fused loops use the second core poorly). This
+must be set before JAX starts its backend; :func:`configure_cpu_devices` does so when called
+first and leaves an already started backend (or a user's own setting) alone.
+
+``GPIJAX_CPU_DEVICES=N`` overrides the count (``1`` keeps JAX's default of one CPU device).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+
+
+def cpu_device_count() -> int:
+    """The CPU devices to ask for: ``$GPIJAX_CPU_DEVICES``, else the usable cores."""
+    env = os.environ.get("GPIJAX_CPU_DEVICES", "").strip()
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            return 1
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def configure_cpu_devices(n: int | None = None) -> bool:
+    """Ask JAX for ``n`` CPU devices (default :func:`cpu_device_count`); True if it took effect.
+
+    A no-op when the backend has already started, when ``XLA_FLAGS`` already sets a device
+    count, or when ``n`` is 1.
+    """
+    n = cpu_device_count() if n is None else n
+    if n <= 1 or re.search(
+        r"xla_force_host_platform_device_count", os.environ.get("XLA_FLAGS", "")
+    ):
+        return False
+    import jax
+
+    try:
+        from jax._src import xla_bridge
+
+        if xla_bridge.backends_are_initialized():
+            return False
+    except (ImportError, AttributeError):  # pragma: no cover - private API moved
+        pass
+    try:
+        jax.config.update("jax_num_cpu_devices", n)
+        return True
+    except (AttributeError, KeyError, ValueError):  # older JAX: the XLA flag, read at start-up
+        flags = os.environ.get("XLA_FLAGS", "")
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+        return True

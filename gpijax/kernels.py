@@ -1,0 +1,349 @@
+r"""The Bellman operators of the discretized problem as pure JAX functions of an explicit pytree.
+
+:func:`kernel_data` turns a :class:`~gpijax.mdp.DiscreteMDP` into :class:`KernelData` (arrays,
+computed once per solve in float64 on the host, then cast to float32) and :class:`KernelShape`
+(static sizes). Two operators act on one block of time slices (a device's share, see
+:mod:`gpijax.solver`), given the value of each slice's successor ``V_{t+1}``:
+
+- :func:`improve_block`: ``(T V)_t = ℓ_s + min_u [ℓ_u(u) + γ E V_{t+1}]`` and its greedy policy;
+- :func:`evaluate_block`: ``(T_π V)_t = ℓ_π + γ P_π V_{t+1}`` for a fixed policy, with no stored
+  transition tables.
+
+**Why shifts.** Along a bounded axis with spacing h the noise-free mean of node i under the
+slice's displacement δ (which depends on (t, θ, v), not on i) is ``i + s`` in node units,
+``s = δ / h``. With ``o = ⌈s⌉`` and ``f = s − o ∈ (−1, 0]``, every node's row is the row of
+*position* ``p = i + o`` at fraction f, and rows only depend on the clamped mean
+``clip(p + f, 0, n − 1)``. So one axis step is: the rows of the ``n + 1`` positions
+``p = 0..n`` applied as a short band with per-position weights (``F_p = Σ_d W_{p,d} A_{p+d}``),
+the ends repeated (every ``p ≤ 0`` is the clamped lower row, every ``p ≥ n`` the upper one),
+and a single shifted slice ``out_i = F_{i+o}`` (a scalar ``dynamic_slice``, no gather). Edge
+nodes are exact: their rows are the rows of the clamped positions. The periodic θ axis is one
+band over the union of the ω stencils, shared by every θ node (``θ̄' = θ + Δ ω + α_t − α_{t+1}``).
+
+Layout: ``V`` and policies are ``(T, NTH, NX, NY)`` inside the solver (θ outermost in a slice,
+so the θ band reads whole x-y planes), ω innermost and padded to a multiple of 8 lanes with
+``+inf`` control cost (pads never win). The improvement maps over ``(t, θ)`` pairs; its body
+loops over v (unrolled, in blocks), keeps a running minimum over v per ω lane, and picks the
+first minimising control ``u = iv · NW + iw`` (today's tie rule: the previous action is kept
+where it is within ``TIE_RTOL`` of the minimum).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .mdp import DiscreteMDP
+from .transitions import AxisSpec, axis_rows
+
+TIE_RTOL = 1e-6  # relative gap below which two controls count as tied
+LANES = 8  # ω is padded to a multiple of this (one AVX2 register of float32)
+V_BLOCK = 12  # controls v unrolled per block of the improvement body
+
+
+class BandRows(NamedTuple):
+    """Shift-structured rows of one bounded axis for every (t, θ, v)."""
+
+    shift: np.ndarray  # (T, NTH, NV) int32: o = ceil(δ / h)
+    band: np.ndarray  # (T, NTH, NV, n + 1, D) float32: rows of positions p = 0..n as a band
+    idx: np.ndarray  # (T, NTH, NV, n, K) int32: compact rows of each node (evaluation)
+    w: np.ndarray  # (T, NTH, NV, n, K) float32
+
+
+class KernelData(NamedTuple):
+    """Everything the operators read, as arrays with a leading time axis (except ``lu``)."""
+
+    th_base: np.ndarray  # (T,) int32: first θ offset of the band
+    th_band: np.ndarray  # (T, NWP, Dθ) float32: θ weights per ω lane and band offset
+    x: BandRows
+    y: BandRows
+    lu: np.ndarray  # (NV, NWP) float32: control cost, +inf on the padded lanes
+    ls: np.ndarray  # (T, NTH, NX, NY) float32: state cost
+
+
+@dataclass(frozen=True)
+class KernelShape:
+    """Static sizes of the operators (hashable: part of the jit cache key)."""
+
+    nx: int
+    ny: int
+    nth: int
+    nv: int
+    nw: int
+    nwp: int
+    gamma: float
+    x_dmin: int
+    y_dmin: int
+    x_reach: int  # most |o| + 1 along x
+    y_reach: int
+    v_block: int = V_BLOCK
+
+
+def _bounded_rows(disp: np.ndarray, ax: AxisSpec) -> tuple[BandRows, int, int]:
+    """Rows of a bounded axis for displacements ``disp`` (node-independent), in float64."""
+    n, h = ax.n, ax.h
+    s = disp / h
+    o = np.ceil(s)
+    frac = s - o  # in (-1, 0]
+    p = np.arange(n + 1)
+    pidx, pw = axis_rows(ax.lo + (p + frac[..., None]) * h, ax, xp=np)  # (..., n+1, K)
+    d = pidx - p[:, None]
+    dmin, dmax = int(d.min()), int(d.max())
+    onehot = (d[..., None] - dmin) == np.arange(dmax - dmin + 1)
+    band = np.einsum("...k,...kd->...d", pw, onehot)
+    nodes = ax.lo + np.arange(n) * h
+    idx, w = axis_rows(nodes + disp[..., None], ax, xp=np)  # (..., n, K)
+    reach = int(np.max(np.abs(o))) + 1
+    rows = BandRows(
+        shift=o.astype(np.int32),
+        band=band.astype(np.float32),
+        idx=idx.astype(np.int32),
+        w=w.astype(np.float32),
+    )
+    return rows, dmin, reach
+
+
+def _periodic_band(disp: np.ndarray, ax: AxisSpec) -> tuple[np.ndarray, np.ndarray]:
+    """θ band: base offset ``(T,)`` and weights ``(T, NW, D)`` with ``D ≤ NTH``, in float64."""
+    n = ax.n
+    s = disp / ax.h  # (T, NW): displacement in nodes
+    idx, w = axis_rows(ax.lo + s * ax.h, ax, xp=np)  # rows of node 0, (T, NW, K)
+    base = np.floor(s.min(axis=-1)) - ax.width
+    rel = np.mod(idx - base[:, None, None], n).astype(np.int64)
+    D = int(rel.max()) + 1
+    band = np.einsum("...k,...kd->...d", w, rel[..., None] == np.arange(D))
+    return np.mod(base, n).astype(np.int32), band
+
+
+def displacements(mdp: DiscreteMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean displacements of every slice, in float64: ``dx, dy (T, NTH, NV)``, ``dθ (T, NW)``.
+
+    ``x̄' − x = Δ v cos(θ + α_t) + r_{x,t} − r_{x,t+1}`` (likewise y with sin), and
+    ``θ̄' − θ = Δ ω + α_t − α_{t+1}``: the error dynamics of :func:`gpijax.dynamics.error_step`
+    without the state itself.
+    """
+    g, ref = mdp.grid, mdp.reference
+    rt, rt1 = ref[:-1], ref[1:]
+    head = g.eth[None, :] + rt[:, 2:3]  # (T, NTH)
+    v = mdp.v[None, None, :]
+    dx = mdp.dt * v * np.cos(head)[..., None] + (rt[:, 0] - rt1[:, 0])[:, None, None]
+    dy = mdp.dt * v * np.sin(head)[..., None] + (rt[:, 1] - rt1[:, 1])[:, None, None]
+    dth = mdp.dt * mdp.w[None, :] + (rt[:, 2] - rt1[:, 2])[:, None]
+    return dx, dy, dth
+
+
+def clamped_pairs(mdp: DiscreteMDP) -> int:
+    """State-control pairs whose noise-free mean leaves the position grid (it is clamped)."""
+    g = mdp.grid
+    dx, dy, _ = displacements(mdp)
+    ox = np.sum(np.abs(g.ex + dx[..., None]) > g.extent, axis=-1)  # (T, NTH, NV)
+    oy = np.sum(np.abs(g.ey + dy[..., None]) > g.extent, axis=-1)
+    return int(np.sum(g.nx * g.ny - (g.nx - ox) * (g.ny - oy)) * len(mdp.w))
+
+
+def kernel_data(mdp: DiscreteMDP) -> tuple[KernelData, KernelShape]:
+    """The operators' arrays (NumPy, float64 rows cast to float32) and static sizes."""
+    g = mdp.grid
+    nv, nw = len(mdp.v), len(mdp.w)
+    nwp = -(-nw // LANES) * LANES
+    dx, dy, dth = displacements(mdp)
+    xr, x_dmin, x_reach = _bounded_rows(dx, mdp.axes[0])
+    yr, y_dmin, y_reach = _bounded_rows(dy, mdp.axes[1])
+    base, band = _periodic_band(dth, mdp.axes[2])
+    th_band = np.zeros((g.period, nwp, band.shape[-1]), np.float32)
+    th_band[:, :nw] = band
+    lu = np.full((nv, nwp), np.inf, np.float32)
+    lu[:, :nw] = mdp.stage_control
+    data = KernelData(
+        th_base=base,
+        th_band=th_band,
+        x=xr,
+        y=yr,
+        lu=lu,
+        ls=np.ascontiguousarray(np.transpose(mdp.stage_state, (0, 3, 1, 2)), np.float32),
+    )
+    shape = KernelShape(
+        nx=g.nx,
+        ny=g.ny,
+        nth=g.nth,
+        nv=nv,
+        nw=nw,
+        nwp=nwp,
+        gamma=float(mdp.gamma),
+        x_dmin=x_dmin,
+        y_dmin=y_dmin,
+        x_reach=x_reach,
+        y_reach=y_reach,
+    )
+    return data, shape
+
+
+def kernel_bytes(mdp_shape: tuple[int, int, int, int], nv: int, nw: int, K1: int) -> int:
+    """Bytes of :class:`KernelData` for a grid ``(T, NX, NY, NTH)`` (an upper estimate)."""
+    T, nx, ny, nth = mdp_shape
+    nwp = -(-nw // LANES) * LANES
+    band = T * nth * nv * ((nx + 1) + (ny + 1)) * (K1 + 4) * 4
+    compact = T * nth * nv * (nx + ny) * K1 * 8
+    theta = T * nwp * nth * 4
+    return band + compact + theta + T * nth * nx * ny * 4
+
+
+# ----------------------------------------------------------------------------- operators
+# (JAX is imported inside: this module's host part is NumPy only)
+
+
+def _theta_planes(V3, base, th, band):
+    """``a[x, y, ω] = Σ_d band[ω, d] V_{t+1}[θ + base + d, x, y]`` for one θ node."""
+    import jax.numpy as jnp
+    from jax import lax
+
+    D = band.shape[-1]
+    _, nx, ny = V3.shape
+    planes = lax.dynamic_slice(V3, (th + base, 0, 0), (D, nx, ny))
+    return jnp.einsum("dxy,wd->xyw", planes, band)
+
+
+def _axis_step(a, band, shift, axis: int, n: int, dmin: int, reach: int):
+    """One bounded-axis step of a block ``a`` (axis ``axis`` of length n): band, ends, shift."""
+    import jax.numpy as jnp
+    from jax import lax
+
+    D = band.shape[-1]
+    lo = max(0, -dmin)
+    hi = max(0, D + dmin)  # so that the slices cover p + d + dmin for p = 0..n, d < D
+    pads = [(0, 0)] * a.ndim
+    pads[axis] = (lo, hi)
+    ap = jnp.pad(a, pads)
+    wshape = [1] * a.ndim
+    wshape[axis] = n + 1
+    F = 0.0
+    for d in range(D):
+        start = d + dmin + lo
+        F = F + band[:, d].reshape(wshape) * lax.slice_in_dim(ap, start, start + n + 1, axis=axis)
+    reps = [1] * a.ndim
+    reps[axis] = reach
+    first = lax.slice_in_dim(F, 0, 1, axis=axis)
+    last = lax.slice_in_dim(F, n, n + 1, axis=axis)
+    Fp = jnp.concatenate([jnp.tile(first, reps), F, jnp.tile(last, reps)], axis=axis)
+    starts = [0] * a.ndim
+    starts[axis] = shift + reach
+    return lax.dynamic_slice(Fp, starts, list(a.shape))
+
+
+def _improve_pair(k, V3, old, data: KernelData, shape: KernelShape):
+    """Greedy backup of one (t, θ) pair of the block: ``(min, argmin)`` over every control."""
+    import jax.numpy as jnp
+    from jax import lax
+
+    s = shape
+    t, th = k // s.nth, k % s.nth
+    a = _theta_planes(V3[t], data.th_base[t], th, data.th_band[t])  # (NX, NY, NWP)
+    old_k = old[t, th]  # (NX, NY)
+    old_v, old_w = old_k // s.nw, old_k % s.nw
+    lanes = jnp.arange(s.nwp)
+
+    def block(carry, v0, n_v: int):
+        val, arg, q_old = carry
+        for j in range(n_v):
+            v = v0 + j
+            b = _axis_step(
+                a, data.y.band[t, th, v], data.y.shift[t, th, v], 1, s.ny, s.y_dmin, s.y_reach
+            )
+            c = _axis_step(
+                b, data.x.band[t, th, v], data.x.shift[t, th, v], 0, s.nx, s.x_dmin, s.x_reach
+            )
+            q = s.gamma * c + data.lu[v]
+            better = q < val
+            val = jnp.where(better, q, val)
+            arg = jnp.where(better, v, arg)
+            q_old = jnp.where((old_v == v)[..., None], q, q_old)
+        return val, arg, q_old
+
+    full = (s.nx, s.ny, s.nwp)
+    carry = (jnp.full(full, jnp.inf), jnp.zeros(full, jnp.int32), jnp.full(full, jnp.inf))
+    nb, rem = divmod(s.nv, s.v_block)
+    if nb <= 1:
+        carry = block(carry, 0, s.nv)
+    else:  # many speeds: a loop over blocks keeps the compiled body small
+        carry = lax.fori_loop(0, nb, lambda i, c: block(c, i * s.v_block, s.v_block), carry)
+        if rem:
+            carry = block(carry, nb * s.v_block, rem)
+    val, arg, q_old = carry
+    m = jnp.min(val, axis=-1)
+    u = arg * s.nw + lanes
+    best = jnp.min(jnp.where(val == m[..., None], u, jnp.iinfo(jnp.int32).max), axis=-1)
+    qo = jnp.min(jnp.where(lanes == old_w[..., None], q_old, jnp.inf), axis=-1)
+    tie = qo <= m + TIE_RTOL * jnp.maximum(jnp.abs(m), 1.0)
+    return m, jnp.where(tie, old_k, best)
+
+
+def _tiled(Vnext):
+    """θ repeated three times so every band window is one contiguous slice."""
+    import jax.numpy as jnp
+
+    return jnp.concatenate([Vnext] * 3, axis=1)
+
+
+def improve_block(data: KernelData, Vnext, old, shape: KernelShape):
+    """Improvement of a block of slices: ``(T V, greedy policy)``, both ``(Tb, NTH, NX, NY)``.
+
+    Args:
+        data: the block's :class:`KernelData` (leading axis Tb).
+        Vnext: ``(Tb, NTH, NX, NY)`` value of each slice's successor.
+        old: previous policy (``-1`` for none): kept where it ties the minimum.
+        shape: static sizes.
+    """
+    import jax.numpy as jnp
+    from jax import lax
+
+    Tb = Vnext.shape[0]
+    V3 = _tiled(Vnext)
+    m, best = lax.map(lambda k: _improve_pair(k, V3, old, data, shape), jnp.arange(Tb * shape.nth))
+    grid = (Tb, shape.nth, shape.nx, shape.ny)
+    return m.reshape(grid) + data.ls, best.reshape(grid)
+
+
+def _evaluate_slice(args, shape: KernelShape):
+    import jax.numpy as jnp
+    from jax import lax
+
+    s = shape
+    Vn3, pol, base, band, xi, xw, yi, yw, ls = args
+    D = band.shape[-1]
+    planes = jnp.stack(
+        [lax.dynamic_slice(Vn3, (base + d, 0, 0), (s.nth, s.nx, s.ny)) for d in range(D)]
+    )
+    A = jnp.einsum("dtxy,wd->wtxy", planes, band).reshape(-1)  # (NWP * NTH * NX * NY,)
+    v, w = pol // s.nw, pol % s.nw
+    th = jnp.arange(s.nth)[:, None, None]
+    x = jnp.arange(s.nx)[None, :, None]
+    y = jnp.arange(s.ny)[None, None, :]
+    ix, wx = xi[th, v, x], xw[th, v, x]  # (NTH, NX, NY, Kx)
+    iy, wy = yi[th, v, y], yw[th, v, y]
+    head = ((w * s.nth + th) * s.nx)[..., None, None]
+    flat = (head + ix[..., :, None]) * s.ny + iy[..., None, :]
+    ev = jnp.sum(wx[..., :, None] * wy[..., None, :] * A[flat], axis=(-2, -1))
+    return ls + s.gamma * ev
+
+
+def evaluate_block(data: KernelData, Vnext, policy, shape: KernelShape):
+    """``ℓ_π + γ P_π V_{t+1}`` for a block of slices (no stored transition tables)."""
+    from jax import lax
+
+    lpi = data.ls + data.lu[policy // shape.nw, policy % shape.nw]
+    return lax.map(
+        lambda args: _evaluate_slice(args, shape),
+        (
+            _tiled(Vnext),
+            policy,
+            data.th_base,
+            data.th_band,
+            data.x.idx,
+            data.x.w,
+            data.y.idx,
+            data.y.w,
+            lpi,
+        ),
+    )
