@@ -53,19 +53,16 @@ def jax_sweeps(mdp, devices=None):
     Returns ``(improve(V, old) -> (T V, policy), evaluate(V, policy, n) -> V, n_devices)``, with
     ``V`` and policies as ``(T, NX, NY, NTH)`` device arrays moved into the solver's layout once.
     """
-    import jax
-    import jax.numpy as jnp
-
     from gpijax.kernels import kernel_data
     from gpijax.solver import device_count, operators
 
     data, shape = kernel_data(mdp)
     n_dev = device_count(mdp.grid.period, devices)
-    ops = operators(shape, n_dev)
+    ops = operators(shape, mdp.grid.period, n_dev)
     data = ops.put(data)
 
     def inner(a):
-        return jax.device_put(jnp.transpose(jnp.asarray(a), (0, 3, 1, 2)), ops.value_sharding)
+        return ops.put_values(np.transpose(np.asarray(a), (0, 3, 1, 2)))
 
     def improve(V, old):
         return ops.improve(data, V, old)[:2]

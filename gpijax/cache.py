@@ -84,6 +84,7 @@ def solve_cached(
     verbose: bool = False,
     max_memory_gib: float | None = None,
     progress=None,
+    devices: int | None = None,
 ) -> tuple[PolicyTable, Path | None]:
     """Load the cached policy for ``(scenario, settings)`` or solve and cache it (quiet unless asked).
 
@@ -116,7 +117,9 @@ def solve_cached(
     if table is None:
         from .solver import solve  # JAX is imported only when a solve is needed
 
-        solution = solve(scenario, settings, max_memory_gib=max_memory_gib, progress=progress)
+        solution = solve(
+            scenario, settings, max_memory_gib=max_memory_gib, progress=progress, devices=devices
+        )
         table = table_from_solution(solution)
         try:
             write_policy(path, solution)

@@ -187,6 +187,13 @@ def _add_gpi_args(p: argparse.ArgumentParser) -> None:
         help="grow the obstacles by this margin (m) in the stage cost",
     )
     p.add_argument(
+        "--devices",
+        type=_integer(1, 65536),
+        default=None,
+        metavar="N",
+        help="split the time axis over at most N local devices (default: all; on CPU one per core)",
+    )
+    p.add_argument(
         "--max-memory",
         type=_number(0.0, lo_open=True),
         default=None,
@@ -371,6 +378,7 @@ def make_controller(args, scenario):
                 scenario,
                 _settings_from_args(args),
                 max_memory_gib=args.max_memory,
+                devices=args.devices,
                 progress=None if getattr(args, "quiet", False) else print_progress,
             )
         return LookupController(policy, mode=args.lookup, extend=args.extend, guard=args.guard)
@@ -458,6 +466,7 @@ def cmd_solve(args) -> int:
         out=args.out,
         max_memory_gib=args.max_memory,
         progress=None if args.quiet else print_progress,
+        devices=args.devices,
     )
     print(f"policy: {path if path is not None else '(not cached, see the warning)'}")
     if args.out:

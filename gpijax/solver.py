@@ -20,7 +20,8 @@ below ``tol``. ``m = 0`` is value iteration.
 holds a block of consecutive slices and receives its successor's first slice by a cyclic
 ``lax.ppermute`` (a one-slice halo). On CPU, :mod:`gpijax` asks JAX for one CPU device per core
 (:func:`gpijax.devices.configure_cpu_devices`), which is how a solve uses every core. The number
-of devices used is the largest divisor of the period T not above ``devices``.
+of devices is at most T; when it does not divide T, the last block is padded with masked
+slices.
 
 Example::
 
@@ -93,51 +94,70 @@ def _shard_map():
 
 
 def device_count(period: int, devices: int | None = None) -> int:
-    """Devices a solve of period T uses: the largest divisor of T not above ``devices``."""
-    n = len(jax.local_devices()) if devices is None else int(devices)
+    """Devices a solve of period T uses: ``devices`` (default all local ones), at most T."""
+    local = len(jax.local_devices())
+    n = local if devices is None else int(devices)
     if n < 1:
         raise GpijaxError(f"devices must be at least 1, got {devices}")
-    n = min(n, len(jax.local_devices()), period)
-    return max(d for d in range(1, n + 1) if period % d == 0)
+    return min(n, local, period)
 
 
 class Operators:
-    """The jitted improvement and evaluation of one kernel shape on ``n_dev`` devices."""
+    """The jitted improvement and evaluation of one kernel shape, period and device count.
 
-    def __init__(self, shape: KernelShape, n_dev: int):
+    The period T is padded to ``n_dev * block`` slices (``block = ceil(T / n_dev)``); padded
+    slices hold zero rows, are left out of every statistic, and the last real slice reads
+    slice 0 (sent by device 0) instead of its padded neighbour.
+    """
+
+    def __init__(self, shape: KernelShape, period: int, n_dev: int):
         from jax.sharding import Mesh, NamedSharding
         from jax.sharding import PartitionSpec as P
 
-        self.shape, self.n_dev = shape, n_dev
+        self.shape, self.period, self.n_dev = shape, period, n_dev
+        self.block = -(-period // n_dev)
+        self.padded = self.block * n_dev
+        T, Tb = period, self.block
         mesh = Mesh(np.array(jax.local_devices()[:n_dev]), ("time",))
         self.mesh = mesh
         T_ = P("time")
-        self._spec = lambda data: jax.tree_util.tree_map(lambda _: T_, data)._replace(lu=P())
-        self.sharding = lambda spec: jax.tree_util.tree_map(
+        self._data_spec = lambda data: jax.tree_util.tree_map(lambda _: T_, data)._replace(lu=P())
+        self._named = lambda spec: jax.tree_util.tree_map(
             lambda s: NamedSharding(mesh, s), spec, is_leaf=lambda s: isinstance(s, P)
         )
         self.value_sharding = NamedSharding(mesh, T_)
-        smap = _shard_map()
         perm = [(i, (i - 1) % n_dev) for i in range(n_dev)]
+        last_dev, last_i = divmod(T - 1, Tb)  # where the last real slice lives
+
+        def valid():
+            """Which slices of this device's block are real (not padding)."""
+            me = lax.axis_index("time")
+            return (me * Tb + jnp.arange(Tb)) < T
 
         def successor(Vb):
-            """Each slice's successor V_{t+1} within the block, with a one-slice halo."""
+            """Each slice's successor V_{t+1}: the next slice, across devices by a halo."""
             if n_dev == 1:
                 return jnp.roll(Vb, -1, axis=0)
             nxt = lax.ppermute(Vb[:1], "time", perm=perm)
-            return jnp.concatenate([Vb[1:], nxt], axis=0)
+            out = jnp.concatenate([Vb[1:], nxt], axis=0)
+            if self.padded == T:
+                return out
+            first = Vb[:1] if last_dev == 0 else lax.ppermute(Vb[:1], "time", [(0, last_dev)])
+            hit = (lax.axis_index("time") == last_dev) & (jnp.arange(Tb) == last_i)
+            return jnp.where(hit[:, None, None, None], first, out)
+
+        def vmax(x):
+            return lax.pmax(jnp.max(jnp.where(valid()[:, None, None, None], x, 0.0)), "time")
 
         def improve_local(data, V, policy):
             TV, pol = improve_block(data, successor(V), policy, shape)
+            changed = jnp.sum(jnp.where(valid()[:, None, None, None], pol != policy, False))
             stats = jnp.stack(
                 [
-                    jnp.max(jnp.abs(TV - V)),
-                    jnp.max(jnp.abs(TV)),
-                    jnp.sum(pol != policy).astype(jnp.float32),
+                    vmax(jnp.abs(TV - V)),
+                    vmax(jnp.abs(TV)),
+                    lax.psum(changed.astype(jnp.float32), "time"),
                 ]
-            )
-            stats = jnp.stack(
-                [lax.pmax(stats[0], "time"), lax.pmax(stats[1], "time"), lax.psum(stats[2], "time")]
             )
             return TV, pol, stats
 
@@ -149,52 +169,60 @@ class Operators:
             def body(c):
                 n, Vb, _ = c
                 Vn = evaluate_block(data, successor(Vb), policy, shape)
-                return n + 1, Vn, lax.pmax(jnp.max(jnp.abs(Vn - Vb)), "time")
+                return n + 1, Vn, vmax(jnp.abs(Vn - Vb))
 
             n, Vb, delta = lax.while_loop(cond, body, (0, V, jnp.float32(jnp.inf)))
             return Vb, n, delta
 
-        self._improve_local, self._evaluate_local = improve_local, evaluate_local
-        self._smap, self._P = smap, P
-        self._compiled = {}
-
-    def _fns(self, data):
-        key = jax.tree_util.tree_structure(data)
-        if key not in self._compiled:
-            P, mesh = self._P, self.mesh
-            dspec, T_ = self._spec(data), P("time")
-            imp = self._smap(
-                self._improve_local,
+        smap = _shard_map()
+        self._improve = jax.jit(
+            lambda data, V, pol: smap(
+                improve_local,
                 mesh=mesh,
-                in_specs=(dspec, T_, T_),
+                in_specs=(self._data_spec(data), T_, T_),
                 out_specs=(T_, T_, P()),
-            )
-            ev = self._smap(
-                self._evaluate_local,
+            )(data, V, pol)
+        )
+        self._evaluate = jax.jit(
+            lambda data, V, pol, n, tol: smap(
+                evaluate_local,
                 mesh=mesh,
-                in_specs=(dspec, T_, T_, P(), P()),
+                in_specs=(self._data_spec(data), T_, T_, P(), P()),
                 out_specs=(T_, P(), P()),
-            )
-            self._compiled[key] = (jax.jit(imp), jax.jit(ev))
-        return self._compiled[key]
+            )(data, V, pol, n, tol)
+        )
+
+    def pad(self, x: np.ndarray) -> np.ndarray:
+        """``x`` with its leading (time) axis zero-padded to ``padded`` slices."""
+        extra = self.padded - x.shape[0]
+        return x if extra == 0 else np.pad(x, [(0, extra)] + [(0, 0)] * (x.ndim - 1))
 
     def put(self, data):
-        """Place :class:`KernelData` (NumPy) on the devices, sharded along time."""
-        return jax.device_put(data, self.sharding(self._spec(data)))
+        """Place :class:`KernelData` (NumPy) on the devices, padded and sharded along time."""
+        padded = jax.tree_util.tree_map(self.pad, data)._replace(lu=data.lu)
+        return jax.device_put(padded, self._named(self._data_spec(padded)))
+
+    def put_values(self, x: np.ndarray):
+        """A value-shaped ``(T, NTH, NX, NY)`` array, padded and sharded along time."""
+        return jax.device_put(self.pad(np.asarray(x)), self.value_sharding)
+
+    def take_values(self, x) -> np.ndarray:
+        """The real slices of a padded device array, as NumPy."""
+        return np.asarray(x)[: self.period]
 
     def improve(self, data, V, policy):
         """``(T V, greedy policy, [‖T V − V‖∞, ‖T V‖∞, changed count])``."""
-        return self._fns(data)[0](data, V, policy)
+        return self._improve(data, V, policy)
 
     def evaluate(self, data, V, policy, max_sweeps: int, tol: float):
         """Up to ``max_sweeps`` sweeps of ``V ← ℓ_π + γ P_π V``; stop when one moves V < tol."""
-        return self._fns(data)[1](data, V, policy, jnp.int32(max_sweeps), jnp.float32(tol))
+        return self._evaluate(data, V, policy, jnp.int32(max_sweeps), jnp.float32(tol))
 
 
 @functools.lru_cache(maxsize=16)
-def operators(shape: KernelShape, n_dev: int = 1) -> Operators:
-    """The :class:`Operators` of a kernel shape (cached: repeated solves reuse compiled code)."""
-    return Operators(shape, n_dev)
+def operators(shape: KernelShape, period: int, n_dev: int = 1) -> Operators:
+    """The :class:`Operators` of a kernel shape and period (cached: solves reuse compiled code)."""
+    return Operators(shape, period, n_dev)
 
 
 # ----------------------------------------------------------------------------- memory
@@ -375,13 +403,13 @@ def solve(
     t0 = time.perf_counter()
     host_data, shape = kernel_data(mdp)
     clamped = clamped_pairs(mdp) / (g.n_states * mdp.n_controls)
-    ops = operators(shape, n_dev)
+    ops = operators(shape, g.period, n_dev)
     data = ops.put(host_data)
     del host_data
     t_setup = time.perf_counter() - t0
     inner = (g.period, g.nth, g.nx, g.ny)
-    V = jax.device_put(jnp.zeros(inner, jnp.float32), ops.value_sharding)
-    policy = jax.device_put(jnp.full(inner, -1, jnp.int32), ops.value_sharding)
+    V = ops.put_values(np.zeros(inner, np.float32))
+    policy = ops.put_values(np.full(inner, -1, np.int32))
     timings = {"setup": t_setup, "improve": 0.0, "evaluate": 0.0}
     history: list[dict] = []
     converged = False
@@ -426,8 +454,8 @@ def solve(
         )
         if converged:
             break
-    value = np.ascontiguousarray(np.transpose(np.asarray(V), (0, 2, 3, 1)))
-    pol = np.ascontiguousarray(np.transpose(np.asarray(policy), (0, 2, 3, 1)))
+    value = np.ascontiguousarray(np.transpose(ops.take_values(V), (0, 2, 3, 1)))
+    pol = np.ascontiguousarray(np.transpose(ops.take_values(policy), (0, 2, 3, 1)))
     timings["total"] = time.perf_counter() - t_start
     if history:
         # the first improvement includes compilation; report it apart

@@ -16,7 +16,7 @@ def improve_once(mdp, V, old=None):
     from gpijax.solver import operators
 
     data, shape = kernel_data(mdp)
-    ops = operators(shape, 1)
+    ops = operators(shape, mdp.grid.period, 1)
     to_inner = lambda a: np.ascontiguousarray(np.transpose(a, (0, 3, 1, 2)))  # noqa: E731
     old = np.full(V.shape, -1, np.int32) if old is None else old
     TV, pol, _ = ops.improve(ops.put(data), to_inner(V), to_inner(old))
