@@ -11,6 +11,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from gpijax.kernels import displacements
 from gpijax.mdp import DiscreteMDP
 from gpijax.transitions import axis_rows
 
@@ -18,21 +19,9 @@ from gpijax.transitions import axis_rows
 def rows(mdp: DiscreteMDP):
     """All per-axis rows of every slice, as NumPy arrays."""
     g = mdp.grid
-    ref = mdp.reference
-    rt, rt1 = ref[:-1], ref[1:]
-    mth = (
-        g.eth[None, None, :] + mdp.dt * mdp.w[None, :, None] + (rt[:, 2] - rt1[:, 2])[:, None, None]
-    )
+    dx, dy, dth = displacements(mdp)  # (T, NTH, NV), (T, NTH, NV), (T, NW)
+    mth = g.eth[None, None, :] + dth[..., None]
     jth, wth = axis_rows(mth, mdp.axes[2], xp=np)  # (T, NW, NTH, K)
-    head = g.eth[None, :] + rt[:, 2:3]  # (T, NTH)
-    dx = (
-        mdp.dt * mdp.v[None, None, :] * np.cos(head)[..., None]
-        + (rt[:, 0] - rt1[:, 0])[:, None, None]
-    )
-    dy = (
-        mdp.dt * mdp.v[None, None, :] * np.sin(head)[..., None]
-        + (rt[:, 1] - rt1[:, 1])[:, None, None]
-    )
     jx, wx = axis_rows(
         g.ex[None, None, None, :] + dx[..., None], mdp.axes[0], xp=np
     )  # (T, NTH, NV, NX, K)

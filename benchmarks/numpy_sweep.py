@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from gpijax.dynamics import error_displacement
 from gpijax.mdp import DiscreteMDP
 from gpijax.transitions import axis_rows, product_rows
 
@@ -28,10 +29,8 @@ def numpy_backup_slices(mdp: DiscreteMDP, V: np.ndarray, slices) -> tuple[np.nda
         best = np.full(ex.shape, np.inf)
         arg = np.zeros(ex.shape, np.int32)
         for u, (v, w) in enumerate(controls):
-            head = eth + rt[2]
-            mx = ex + mdp.dt * v * np.cos(head) + rt[0] - rt1[0]
-            my = ey + mdp.dt * v * np.sin(head) + rt[1] - rt1[1]
-            mth = eth + mdp.dt * w + rt[2] - rt1[2]
+            dx, dy, dth = error_displacement(eth, v, w, rt, rt1, mdp.dt)
+            mx, my, mth = ex + dx, ey + dy, eth + dth
             idx, p = product_rows(
                 *axis_rows(mx, axx, xp=np),
                 *axis_rows(my, axy, xp=np),

@@ -97,6 +97,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from gpijax.dynamics import error_displacement
 from gpijax.scenario import Scenario
 
 from .settings import CECSettings
@@ -159,12 +160,11 @@ def margin_sequence(settings: CECSettings, sigma_p: float) -> np.ndarray:
 
 
 def _error_step(e, u, r_k, r_k1, alpha_k, dalpha, dt):
-    heading = e[2] + alpha_k
-    return ca.vertcat(
-        e[0] + dt * u[0] * ca.cos(heading) + r_k[0] - r_k1[0],
-        e[1] + dt * u[0] * ca.sin(heading) + r_k[1] - r_k1[1],
-        e[2] + dt * u[1] - dalpha,
-    )
+    """The error dynamics of :func:`gpijax.dynamics.error_displacement` in CasADi; ``dalpha``
+    is the wrapped heading change ``α_{k+1} − α_k`` (so the prediction is smooth in α)."""
+    rk, rk1 = (r_k[0], r_k[1], alpha_k), (r_k1[0], r_k1[1], alpha_k + dalpha)
+    d = error_displacement(e[2], u[0], u[1], rk, rk1, dt, cos=ca.cos, sin=ca.sin)
+    return ca.vertcat(e[0] + d[0], e[1] + d[1], e[2] + d[2])
 
 
 def _depth(pk, cx, cy, outer: float, sigma_p: float):

@@ -55,19 +55,29 @@ def tracking_error(x, ref, xp=np):
     )
 
 
+def error_displacement(eth, v, w, ref_k, ref_k1, dt: float, cos=np.cos, sin=np.sin):
+    """Noise-free change of the tracking error in one step (seed eq. 5-6), angle not wrapped.
+
+    ``(Δ v cos(e_θ + α_k) + r_{x,k} − r_{x,k+1},  Δ v sin(e_θ + α_k) + r_{y,k} − r_{y,k+1},
+    Δ ω + α_k − α_{k+1})``: the one source of the error dynamics, used by :func:`error_step`, the
+    solver's transition rows (:mod:`gpijax.kernels`), the lookup controller and the CEC's CasADi
+    model (``cos=casadi.cos``, ``sin=casadi.sin``). ``ref_k`` and ``ref_k1`` are indexable as
+    ``(r_x, r_y, α)``; every argument broadcasts.
+    """
+    heading = eth + ref_k[2]
+    return (
+        dt * v * cos(heading) + ref_k[0] - ref_k1[0],
+        dt * v * sin(heading) + ref_k[1] - ref_k1[1],
+        dt * w + ref_k[2] - ref_k1[2],
+    )
+
+
 def error_step(e, u, ref_k, ref_k1, dt: float, xp=np, noise=None):
     """Error dynamics ``g(t, e, u, w)`` of seed eq. 5-6 (noise-free when ``noise`` is None)."""
-    ex, ey, eth = e[..., 0], e[..., 1], e[..., 2]
-    v, w = u[..., 0], u[..., 1]
-    heading = eth + ref_k[..., 2]
-    nxt = xp.stack(
-        [
-            ex + dt * v * xp.cos(heading) + ref_k[..., 0] - ref_k1[..., 0],
-            ey + dt * v * xp.sin(heading) + ref_k[..., 1] - ref_k1[..., 1],
-            eth + dt * w + ref_k[..., 2] - ref_k1[..., 2],
-        ],
-        axis=-1,
-    )
+    rk = (ref_k[..., 0], ref_k[..., 1], ref_k[..., 2])
+    rk1 = (ref_k1[..., 0], ref_k1[..., 1], ref_k1[..., 2])
+    d = error_displacement(e[..., 2], u[..., 0], u[..., 1], rk, rk1, dt, cos=xp.cos, sin=xp.sin)
+    nxt = xp.stack([e[..., 0] + d[0], e[..., 1] + d[1], e[..., 2] + d[2]], axis=-1)
     if noise is not None:
         nxt = nxt + noise
     return xp.concatenate([nxt[..., :2], wrap_angle(nxt[..., 2:], xp)], axis=-1)

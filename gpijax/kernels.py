@@ -35,6 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .dynamics import error_displacement
 from .mdp import DiscreteMDP
 from .transitions import AxisSpec, axis_rows
 
@@ -48,8 +49,7 @@ class BandRows(NamedTuple):
 
     shift: np.ndarray  # (T, NTH, NV) int32: o = ceil(δ / h)
     band: np.ndarray  # (T, NTH, NV, n + 1, D) float32: rows of positions p = 0..n as a band
-    idx: np.ndarray  # (T, NTH, NV, n, K) int32: compact rows of each node (evaluation)
-    w: np.ndarray  # (T, NTH, NV, n, K) float32
+    rows: np.ndarray  # (T, NTH, NV, n, 1 + K) float32: each node's first index, then K weights
 
 
 class KernelData(NamedTuple):
@@ -91,16 +91,19 @@ def _bounded_rows(disp: np.ndarray, ax: AxisSpec) -> tuple[BandRows, int, int]:
     pidx, pw = axis_rows(ax.lo + (p + frac[..., None]) * h, ax, xp=np)  # (..., n+1, K)
     d = pidx - p[:, None]
     dmin, dmax = int(d.min()), int(d.max())
-    onehot = (d[..., None] - dmin) == np.arange(dmax - dmin + 1)
-    band = np.einsum("...k,...kd->...d", pw, onehot)
-    nodes = ax.lo + np.arange(n) * h
-    idx, w = axis_rows(nodes + disp[..., None], ax, xp=np)  # (..., n, K)
+    band = np.zeros(d.shape[:-1] + (dmax - dmin + 1,))
+    np.put_along_axis(band, d - dmin, pw, axis=-1)  # a row's K taps are distinct nodes
+    # node i's row is the row of position clip(i + o, 0, n): the same rows, gathered
+    pos = np.clip(np.arange(n) + o[..., None], 0, n).astype(np.int64)[..., None]
+    idx = np.take_along_axis(pidx, pos, axis=-2)
+    w = np.take_along_axis(pw, pos, axis=-2)
+    # bounded rows are K consecutive nodes from idx[..., 0] (the stencil is shifted inside)
+    assert np.array_equal(idx, idx[..., :1] + np.arange(idx.shape[-1]))
     reach = int(np.max(np.abs(o))) + 1
     rows = BandRows(
         shift=o.astype(np.int32),
         band=band.astype(np.float32),
-        idx=idx.astype(np.int32),
-        w=w.astype(np.float32),
+        rows=np.concatenate([idx[..., :1], w], axis=-1).astype(np.float32),
     )
     return rows, dmin, reach
 
@@ -125,12 +128,20 @@ def displacements(mdp: DiscreteMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     without the state itself.
     """
     g, ref = mdp.grid, mdp.reference
-    rt, rt1 = ref[:-1], ref[1:]
-    head = g.eth[None, :] + rt[:, 2:3]  # (T, NTH)
-    v = mdp.v[None, None, :]
-    dx = mdp.dt * v * np.cos(head)[..., None] + (rt[:, 0] - rt1[:, 0])[:, None, None]
-    dy = mdp.dt * v * np.sin(head)[..., None] + (rt[:, 1] - rt1[:, 1])[:, None, None]
-    dth = mdp.dt * mdp.w[None, :] + (rt[:, 2] - rt1[:, 2])[:, None]
+    rt = ref[:-1, :, None, None]  # (T, 3, 1, 1) against (NTH, NV)
+    rt1 = ref[1:, :, None, None]
+    dx, dy, _ = error_displacement(
+        g.eth[:, None],
+        mdp.v[None, :],
+        0.0,
+        rt.transpose(1, 0, 2, 3),
+        rt1.transpose(1, 0, 2, 3),
+        mdp.dt,
+    )
+    zero = np.zeros_like(mdp.w)
+    _, _, dth = error_displacement(
+        zero, zero, mdp.w, ref[:-1].T[..., None], ref[1:].T[..., None], mdp.dt
+    )
     return dx, dy, dth
 
 
@@ -185,7 +196,7 @@ def kernel_bytes(mdp_shape: tuple[int, int, int, int], nv: int, nw: int, K1: int
     T, nx, ny, nth = mdp_shape
     nwp = -(-nw // LANES) * LANES
     band = T * nth * nv * ((nx + 1) + (ny + 1)) * (K1 + 4) * 4
-    compact = T * nth * nv * (nx + ny) * K1 * 8
+    compact = T * nth * nv * (nx + ny) * (K1 + 1) * 4
     theta = T * nwp * nth * 4
     return band + compact + theta + T * nth * nx * ny * 4
 
@@ -306,26 +317,36 @@ def improve_block(data: KernelData, Vnext, old, shape: KernelShape):
 
 
 def _evaluate_slice(args, shape: KernelShape):
+    import jax
     import jax.numpy as jnp
     from jax import lax
 
     s = shape
-    Vn3, pol, base, band, xi, xw, yi, yw, ls = args
+    Vn3, pol, base, band, xr, yr, lpi = args
     D = band.shape[-1]
     planes = jnp.stack(
         [lax.dynamic_slice(Vn3, (base + d, 0, 0), (s.nth, s.nx, s.ny)) for d in range(D)]
     )
-    A = jnp.einsum("dtxy,wd->wtxy", planes, band).reshape(-1)  # (NWP * NTH * NX * NY,)
+    A = jnp.einsum("dtxy,wd->wtxy", planes, band)  # (NWP, NTH, NX, NY): θ step of every ω
     v, w = pol // s.nw, pol % s.nw
     th = jnp.arange(s.nth)[:, None, None]
-    x = jnp.arange(s.nx)[None, :, None]
-    y = jnp.arange(s.ny)[None, None, :]
-    ix, wx = xi[th, v, x], xw[th, v, x]  # (NTH, NX, NY, Kx)
-    iy, wy = yi[th, v, y], yw[th, v, y]
-    head = ((w * s.nth + th) * s.nx)[..., None, None]
-    flat = (head + ix[..., :, None]) * s.ny + iy[..., None, :]
-    ev = jnp.sum(wx[..., :, None] * wy[..., None, :] * A[flat], axis=(-2, -1))
-    return ls + s.gamma * ev
+    # one gather per axis and state: (first index, weights) of its row under its speed
+    rx = xr[th, v, jnp.arange(s.nx)[None, :, None]]  # (NTH, NX, NY, 1 + Kx)
+    ry = yr[th, v, jnp.arange(s.ny)[None, None, :]]
+    kx, ky = xr.shape[-1] - 1, yr.shape[-1] - 1
+
+    def window(w_, t_, x0, y0):  # the Kx x Ky block of next states (a gather of windows)
+        return lax.dynamic_slice(A, (w_, t_, x0, y0), (1, 1, kx, ky))[0, 0]
+
+    ths = jnp.broadcast_to(th, pol.shape)
+    blocks = jax.vmap(window)(
+        w.reshape(-1),
+        ths.reshape(-1),
+        rx[..., 0].astype(jnp.int32).reshape(-1),
+        ry[..., 0].astype(jnp.int32).reshape(-1),
+    ).reshape(pol.shape + (kx, ky))
+    ev = jnp.einsum("...a,...b,...ab->...", rx[..., 1:], ry[..., 1:], blocks)
+    return lpi + s.gamma * ev
 
 
 def evaluate_block(data: KernelData, Vnext, policy, shape: KernelShape):
@@ -340,10 +361,8 @@ def evaluate_block(data: KernelData, Vnext, policy, shape: KernelShape):
             policy,
             data.th_base,
             data.th_band,
-            data.x.idx,
-            data.x.w,
-            data.y.idx,
-            data.y.w,
+            data.x.rows,
+            data.y.rows,
             lpi,
         ),
     )

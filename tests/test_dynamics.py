@@ -79,3 +79,25 @@ def test_numpy_and_jax_agree():
         error_step(jnp.asarray(e), jnp.asarray(u), jnp.asarray(rk), jnp.asarray(rk1), 0.5, xp=jnp)
     )
     np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_cec_casadi_model_is_the_package_error_dynamics():
+    """The CEC's CasADi prediction is :func:`gpijax.dynamics.error_step` (one source of the model)."""
+    import casadi as ca
+
+    from cec.nlp import _error_step
+    from gpijax.dynamics import error_step, wrap_angle
+
+    rng = np.random.default_rng(3)
+    e, u, rk, rk1 = (ca.SX.sym(n, 3 if n != "u" else 2) for n in ("e", "u", "rk", "rk1"))
+    da = ca.SX.sym("da")
+    f = ca.Function("f", [e, u, rk, rk1, da], [_error_step(e, u, rk, rk1, rk[2], da, 0.5)])
+    for _ in range(50):
+        ev = rng.uniform(-2, 2, 3)
+        uv = rng.uniform(-1, 1, 2)
+        r0, r1 = rng.uniform(-3, 3, 3), rng.uniform(-3, 3, 3)
+        dalpha = float(wrap_angle(r1[2] - r0[2]))
+        got = np.asarray(f(ev, uv, r0, r1, dalpha)).ravel()
+        want = error_step(ev, uv, r0, r1, 0.5)
+        np.testing.assert_allclose(got[:2], want[:2], atol=1e-12)
+        assert abs(float(wrap_angle(got[2] - want[2]))) < 1e-12
