@@ -17,7 +17,7 @@ import numpy as np
 from benchmarks.common import gpijax_cmd, run_child, section_main, table, timeit, tracking_fields
 
 SECTIONS = ("solve", "sweep", "scaling", "cache", "tracking")
-# 41x41x80 takes longer than the whole 30-minute suite on 2 cores: `make bench-huge` runs it alone
+# `make bench-huge` runs the 41x41x80 case of the scaling section alone
 HUGE = os.environ.get("GPIJAX_BENCH_HUGE") == "1"
 
 
@@ -157,7 +157,7 @@ def bench_scaling(quick: bool) -> dict:
         cases = [("11x11x20", "11x21"), ("15x15x24", "7x15")]
     else:
         cases = [("11x11x20", "11x21"), ("21x21x40", "11x21"), ("31x31x60", "11x21")]
-        cases += [("21x21x40", "5x11"), ("21x21x40", "7x15")]
+        cases += [("41x41x80", "11x21"), ("21x21x40", "5x11"), ("21x21x40", "7x15")]
     seeds = range(5 if quick else 20)
     s = Scenario()
     rows = []

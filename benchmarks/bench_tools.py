@@ -2,7 +2,8 @@
 
     python -m benchmarks.bench_tools [--quick] [--only floor,mdptools,latency]
 
-- ``floor``: the improvement sweep in plain NumPy, in JAX and as a compiled Numba loop, one run.
+- ``floor``: the improvement sweep in JAX, as the fastest float32 Numba loop, a float64 Numba loop and
+  vectorized NumPy in one run, with the arithmetic count against two cores' peak.
 - ``mdptools``: QuantEcon's ``DiscreteDP`` (sparse, policy iteration) on the exported MDP.
 - ``latency``: lookup controller vs CEC per step, and the lookup controller's import time.
 """
@@ -21,50 +22,81 @@ from benchmarks.common import section_main, table, timeit
 SECTIONS = ("floor", "mdptools", "latency")
 
 
-def bench_floor(quick: bool) -> dict:
-    import jax
-    import jax.numpy as jnp
+def _peak_fma_per_s() -> tuple[float, str]:
+    """Two cores' peak fused multiply-adds per second from /proc/cpuinfo (2 FMA units a core)."""
+    mhz, flags = 0.0, ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("cpu MHz") and not mhz:
+                    mhz = float(line.split(":")[1])
+                if line.startswith("flags") and not flags:
+                    flags = line
+    except OSError:
+        pass
+    lanes, isa = (16, "avx512") if " avx512f" in flags else (8, "avx2")
+    cores = len(__import__("os").sched_getaffinity(0))
+    return cores * 2 * lanes * (
+        mhz or 2600.0
+    ) * 1e6, f"{cores} cores x 2 FMA x {lanes} lanes ({isa})"
 
+
+def bench_floor(quick: bool) -> dict:
+    """One improvement sweep, side by side: JAX, the fastest float32 Numba loop, a float64 Numba
+    loop, vectorized NumPy, and the arithmetic against the machine's peak."""
+    import jax
+
+    from benchmarks.bench_gpi import jax_sweeps
+    from benchmarks.numba_fast import multiply_adds, prepare, sweep
     from benchmarks.numba_sweep import numba_sweep, rows
     from benchmarks.numpy_sweep import numpy_backup_slices
     from gpijax.mdp import build_mdp
     from gpijax.scenario import Scenario
     from gpijax.settings import SolverSettings
-    from gpijax.solver import Kernels
 
     res = (11, 11, 20) if quick else (21, 21, 40)
     mdp = build_mdp(Scenario(), SolverSettings(res=res))
     g = mdp.grid
     V = np.random.default_rng(0).uniform(0, 100, g.shape).astype(np.float32)
     pairs = g.n_states * mdp.n_controls
-    kern = Kernels(mdp)
-    Vj, none = jnp.asarray(V), jnp.full(g.shape, -1, jnp.int32)
-    t_jax = timeit(lambda: jax.block_until_ready(kern.improve(Vj, none)), repeat=3 if quick else 5)
+    reps = 3 if quick else 5
+    improve, _, inner, n_dev = jax_sweeps(mdp)
+    Vj, none = inner(V), inner(np.full(g.shape, -1, np.int32))
+    t_jax = timeit(lambda: jax.block_until_ready(improve(Vj, none)), repeat=reps)
+    fast = prepare(mdp)
+    t_fast = timeit(lambda: sweep(fast, V), repeat=reps)
     pre = rows(mdp)
-    t_rows = timeit(lambda: rows(mdp), repeat=3)
-    t_numba = timeit(lambda: numba_sweep(mdp, V, pre), repeat=3 if quick else 5)
+    t_numba = timeit(lambda: numba_sweep(mdp, V, pre), repeat=3)
     n_np = 2
     t_np = timeit(lambda: numpy_backup_slices(mdp, V, range(n_np)), repeat=1, warmup=0)
-    vj = np.asarray(kern.improve(Vj, none)[0])
-    vn, _ = numba_sweep(mdp, V, pre)
-    rate = {
-        "jax": pairs / t_jax["median_s"],
-        "numba": pairs / (t_numba["median_s"] + t_rows["median_s"]),
-        "numpy": n_np * g.states_per_slice * mdp.n_controls / t_np["median_s"],
+    vj = np.transpose(np.asarray(improve(Vj, none)[0]), (0, 2, 3, 1))
+    vf, pf = sweep(fast, V)
+    macs = multiply_adds(mdp)
+    peak, peak_what = _peak_fma_per_s()
+    t = {
+        "jax": t_jax["median_s"],
+        "numba_f32": t_fast["median_s"],
+        "numba_f64": t_numba["median_s"],
+        "numpy": t_np["median_s"] * g.period / n_np,
+        "arithmetic_at_peak": macs / peak,
     }
     row = {
         "res": "x".join(map(str, res)),
+        "backend": jax.default_backend(),
+        "jax_devices": n_dev,
         "pairs": pairs,
-        "jax_s": t_jax["median_s"],
-        "numba_s": t_numba["median_s"],
-        "numba_rows_s": t_rows["median_s"],
-        "numpy_s_extrapolated": pairs / rate["numpy"],
-        "jax_Mpairs_s": rate["jax"] / 1e6,
-        "numba_Mpairs_s": rate["numba"] / 1e6,
-        "numpy_Mpairs_s": rate["numpy"] / 1e6,
-        "jax_time_over_numba": rate["numba"] / rate["jax"],
-        "numpy_time_over_jax": rate["jax"] / rate["numpy"],
-        "max_rel_diff_jax_numba": float(np.max(np.abs(vj - vn) / np.maximum(np.abs(vn), 1))),
+        "multiply_adds": macs,
+        "peak": peak_what,
+        **{f"{k}_s": v for k, v in t.items()},
+        "jax_spread_s": [t_jax["min_s"], t_jax["max_s"]],
+        "numba_f32_spread_s": [t_fast["min_s"], t_fast["max_s"]],
+        "jax_Gpairs_s": pairs / t["jax"] / 1e9,
+        "numba_f32_Gpairs_s": pairs / t["numba_f32"] / 1e9,
+        "jax_over_numba_f32": t["jax"] / t["numba_f32"],
+        "jax_over_arithmetic": t["jax"] / t["arithmetic_at_peak"],
+        "numba_f32_over_arithmetic": t["numba_f32"] / t["arithmetic_at_peak"],
+        "numpy_over_jax": t["numpy"] / t["jax"],
+        "max_rel_diff_jax_numba_f32": float(np.max(np.abs(vj - vf) / np.maximum(np.abs(vf), 1))),
         "numba_threads": __import__("numba").get_num_threads(),
     }
     print(
@@ -72,13 +104,15 @@ def bench_floor(quick: bool) -> dict:
             [row],
             [
                 "res",
+                "jax_devices",
                 "jax_s",
-                "numba_s",
-                "numba_rows_s",
-                "numpy_s_extrapolated",
-                "jax_time_over_numba",
-                "numpy_time_over_jax",
-                "max_rel_diff_jax_numba",
+                "numba_f32_s",
+                "numba_f64_s",
+                "numpy_s",
+                "arithmetic_at_peak_s",
+                "jax_over_numba_f32",
+                "jax_over_arithmetic",
+                "numpy_over_jax",
             ],
         )
     )
