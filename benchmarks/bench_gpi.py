@@ -40,8 +40,8 @@ def bench_solve(quick: bool) -> dict:
         "wall_s_max": max(walls),
         "peak_rss_gib": max(r["peak_rss_gib"] for r in runs),
         "runs": len(runs),
-        "target_wall_s": 60,
-        "target_rss_gib": 3,
+        "target_wall_s": 15,
+        "target_rss_gib": 1,
     }
     print(table([row], list(row)))
     return {"solve": row}
