@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-dev
 BSTAMP := $(VENV)/.installed-bench
 MINVENV := build/venv-min
 
-.PHONY: demo test test-min lint format bench bench-huge bench-quick clean
+.PHONY: demo test test-min lint format bench bench-quick clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -44,10 +44,6 @@ test-min:
 
 bench: $(BSTAMP)
 	$(BIN)/python -m benchmarks.run --full
-
-bench-huge: $(BSTAMP)
-	GPIJAX_BENCH_HUGE=1 $(BIN)/python -m benchmarks.bench_gpi --only scaling --tag huge
-	$(BIN)/python -m benchmarks.run --full --report-only
 
 bench-quick: $(BSTAMP)
 	$(BIN)/python -m benchmarks.run --quick

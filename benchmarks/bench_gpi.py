@@ -8,7 +8,6 @@ Prints a table per section and writes ``benchmarks/results/gpi_<section>.json``.
 from __future__ import annotations
 
 import json
-import os
 import tempfile
 from pathlib import Path
 
@@ -17,8 +16,6 @@ import numpy as np
 from benchmarks.common import gpijax_cmd, run_child, section_main, table, timeit, tracking_fields
 
 SECTIONS = ("solve", "sweep", "scaling", "cache", "tracking")
-# `make bench-huge` runs the 41x41x80 case of the scaling section alone
-HUGE = os.environ.get("GPIJAX_BENCH_HUGE") == "1"
 
 
 def bench_solve(quick: bool) -> dict:
@@ -151,9 +148,7 @@ def bench_scaling(quick: bool) -> dict:
     from gpijax.settings import SolverSettings
     from gpijax.simulation import run_seeds
 
-    if HUGE:
-        cases = [("41x41x80", "11x21")]
-    elif quick:
+    if quick:
         cases = [("11x11x20", "11x21"), ("15x15x24", "7x15")]
     else:
         cases = [("11x11x20", "11x21"), ("21x21x40", "11x21"), ("31x31x60", "11x21")]

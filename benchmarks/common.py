@@ -33,6 +33,9 @@ def machine() -> dict:
         "python": platform.python_version(),
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
+    from gpijax.devices import configure_cpu_devices
+
+    configure_cpu_devices()  # as the solver would: JAX's CPU device count is fixed at start-up
     for mod in ("numpy", "jax", "casadi", "h5py"):
         try:
             info[mod] = __import__(mod).__version__
@@ -43,6 +46,7 @@ def machine() -> dict:
 
         info["jax_backend"] = jax.default_backend()
         info["jax_device"] = str(jax.devices()[0])
+        info["jax_devices"] = len(jax.devices())
     except Exception:  # noqa: BLE001
         pass
     return info

@@ -240,9 +240,10 @@ def write_report() -> Path:
                     [r],
                     [
                         "res",
+                        "backend",
+                        "devices",
                         "improve_s",
                         "jax_Mpairs_per_s",
-                        "tables_s",
                         "eval_sweep_s",
                         "eval_Mstates_per_s",
                         "numpy_Mpairs_per_s",
@@ -256,29 +257,35 @@ def write_report() -> Path:
         r = floor["floor"]
         sections.append(
             (
-                "The CPU floor: NumPy, JAX and a compiled Numba loop, one run" + _tag(qf),
+                "The CPU floor: one improvement sweep five ways, one run" + _tag(qf),
                 table(
                     [r],
                     [
                         "res",
+                        "jax_devices",
                         "jax_s",
-                        "numba_s",
-                        "numba_rows_s",
-                        "numpy_s_extrapolated",
-                        "jax_time_over_numba",
-                        "numpy_time_over_jax",
-                        "max_rel_diff_jax_numba",
-                        "numba_threads",
+                        "numba_f32_s",
+                        "numba_f64_s",
+                        "numpy_s",
+                        "arithmetic_at_peak_s",
+                        "jax_over_numba_f32",
+                        "jax_over_arithmetic",
+                        "numba_f32_over_arithmetic",
+                        "numpy_over_jax",
+                        "max_rel_diff_jax_numba_f32",
                     ],
-                ),
+                )
+                + "\n\n`numba_f32`: the fastest float32 loop we wrote (`benchmarks/numba_fast.py`);"
+                " `numba_f64`: a straightforward float64 loop; `numpy`: the vectorized NumPy sweep"
+                " extrapolated from 2 slices; `arithmetic_at_peak`: the sweep's "
+                f"{r.get('multiply_adds', 0) / 1e9:.2f} G multiply-adds at {r.get('peak', '?')}"
+                " peak. mdpax (the general JAX MDP library) is not run here: in an earlier"
+                " measurement on the same MDP it took 142 s a sweep at 21x21x40.",
             )
         )
     if cache:
         sections.append(("Cache" + _tag(qc), table([cache["cache"]], list(cache["cache"]))))
-    huge, _ = _load("gpi_scaling_huge")
-    notes = [d["note"] for d in (scaling, huge) if d and d.get("note")]
-    if huge:
-        scaling = {"scaling": (scaling["scaling"] if scaling else []) + huge["scaling"]}
+    notes = [d["note"] for d in (scaling,) if d and d.get("note")]
     if scaling:
         sections.append(
             (
