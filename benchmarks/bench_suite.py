@@ -15,11 +15,13 @@ first (about a minute each on 2 cores). Writes ``benchmarks/results/suite_<secti
 
 from __future__ import annotations
 
+import json
+import os
 import time
 
 import numpy as np
 
-from benchmarks.common import section_main, table
+from benchmarks.common import RESULTS, section_main, table
 
 SECTIONS = ("choose_gpi", "choose_cec", "report")
 FLOOR_MARGIN = 0.1  # the GPI solve's obstacle margin: plans may pass obstacles at 0.1 m
@@ -186,17 +188,31 @@ def bench_choose_cec(quick: bool) -> dict:
 
 
 def bench_report(quick: bool) -> dict:
+    """The defaults on the reporting seeds. ``GPIJAX_SUITE_ONLY=gpi`` re-runs the GPI rows alone
+    and keeps the CEC and baseline rows of the last run (after a solver change: the CEC and the
+    baseline do not use it); the JSON then says so in ``merged``."""
+    only_gpi = os.environ.get("GPIJAX_SUITE_ONLY") == "gpi"
     rows = _run_suite(
         "report",
         quick,
         {"default": GPI_VARIANTS["default"]},
-        {"default": CEC_VARIANTS["default"]},
-        baseline=True,
+        {} if only_gpi else {"default": CEC_VARIANTS["default"]},
+        baseline=not only_gpi,
     )
+    extra = {}
+    if only_gpi:
+        old = json.loads((RESULTS / f"suite_report{'_quick' if quick else ''}.json").read_text())
+        kept = [r for r in old["rows"] if not r["controller"].startswith("gpi")]
+        order = {name: i for i, name in enumerate(dict.fromkeys(r["scenario"] for r in rows))}
+        rows = sorted(rows + kept, key=lambda r: order.get(r["scenario"], len(order)))
+        extra["merged"] = (
+            f"GPI rows re-run on {time.strftime('%Y-%m-%d')}; CEC and baseline rows from the run"
+            f" of {old.get('machine', {}).get('date', 'the previous report')}"
+        )
     print(table(rows, COLUMNS))
     summary = summarize_variants(rows)
     print(table(summary, list(summary[0])))
-    return {"seeds": list(_seeds("report", quick)), "rows": rows, "summary": summary}
+    return {"seeds": list(_seeds("report", quick)), "rows": rows, "summary": summary, **extra}
 
 
 def main(argv=None) -> int:

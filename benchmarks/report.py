@@ -115,7 +115,9 @@ def _suite_sections() -> list[tuple[str, str]]:
             f"Seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} per scenario), package defaults. `floor`: the best"
             " noise-free whole-episode plan with perfect foresight and a 0.1 m obstacle margin"
             " (`python -m benchmarks.floor`); `ratio` = tracking_error / floor. `max_outside_steps`:"
-            " most steps any seed spent outside the workspace.\n\n"
+            " most steps any seed spent outside the workspace."
+            + (f" {report['merged']}." if report.get("merged") else "")
+            + "\n\n"
             + table(
                 report["rows"], COLUMNS + ["clamped_steps", "stopped_in_margin", "step_ms_median"]
             )

@@ -40,7 +40,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .devices import configure_cpu_devices
+from .devices import configure_cpu_devices, cpu_device_count
 from .errors import GpijaxError, LimitError
 from .kernels import (
     TIE_RTOL,
@@ -100,6 +100,15 @@ def device_count(period: int, devices: int | None = None) -> int:
     if n < 1:
         raise GpijaxError(f"devices must be at least 1, got {devices}")
     return min(n, local, period)
+
+
+def _cpu_devices_missed() -> bool:
+    """True when JAX runs fewer CPU devices than cores and nobody asked for that."""
+    import os
+
+    asked = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+    asked = asked or bool(os.environ.get("GPIJAX_CPU_DEVICES", "").strip())
+    return not asked and len(jax.local_devices()) < cpu_device_count()
 
 
 class Operators:
@@ -399,6 +408,14 @@ def solve(
         f"{mdp.n_controls} controls, {g.n_states * mdp.n_controls / 1e6:.0f} M pairs, "
         f"K={mdp.K} ({settings.transition}), est. peak {need / GIB:.2f} GiB, "
         f"{n_dev} {backend} device{'s' if n_dev > 1 else ''}"
+        + (
+            " (JAX was started before gpijax could ask for one CPU device per core: import"
+            " gpijax.solver first or set XLA_FLAGS=--xla_force_host_platform_device_count=N)"
+            if backend == "cpu"
+            and devices is None
+            and len(jax.local_devices()) < cpu_device_count()
+            else ""
+        )
     )
     t0 = time.perf_counter()
     host_data, shape = kernel_data(mdp)
