@@ -10,7 +10,7 @@
   plan (:mod:`benchmarks.floor`), computed once and cached.
 
 GPI policies come from the cache (``gpijax solve`` defaults, 21x21x40); a cold run solves them
-first (about a minute each on 2 cores). Writes ``benchmarks/results/suite_<section>.json``.
+first (about 12 s each on 2 cores). Writes ``benchmarks/results/suite_<section>.json``.
 """
 
 from __future__ import annotations

@@ -9,8 +9,9 @@ The public API, importable from the package itself::
     result = gpijax.run_seeds(scenario, ctrl, range(4))
 
 - problems: :class:`Scenario` (and its parts), :func:`load_scenario`, :data:`SUITE`;
-- solving: :class:`SolverSettings`, :func:`solve` (returns a :class:`Solution` that carries its
-  scenario, settings and content hash), :func:`solve_cached`;
+- solving: :class:`SolverSettings`, :func:`solve` (of a scenario or of a :class:`DiscreteMDP` from
+  :func:`build_mdp`; returns a :class:`Solution` that carries its scenario, settings and content
+  hash), :func:`solve_cached`;
 - policy files: :func:`write_policy`, :func:`load_policy`, :class:`PolicyTable`;
 - control and simulation: :class:`LookupController` (:data:`DEFAULT_MODE`),
   :class:`SimpleController`, :func:`simulate`, :func:`run_seeds`.
@@ -50,6 +51,8 @@ from .simulation import EpisodeResult, run_seeds, simulate  # noqa: E402
 #: Names imported on first use: ``name -> (module, attribute)``.
 _LAZY = {
     "solve": ("gpijax.solver", "solve"),
+    "build_mdp": ("gpijax.mdp", "build_mdp"),
+    "DiscreteMDP": ("gpijax.mdp", "DiscreteMDP"),
     "Solution": ("gpijax.policy_file", "Solution"),
     "PolicyTable": ("gpijax.policy_file", "PolicyTable"),
     "write_policy": ("gpijax.policy_file", "write_policy"),
@@ -81,6 +84,7 @@ __all__ = [
     "Circle",
     "Controller",
     "Cost",
+    "DiscreteMDP",
     "Episode",
     "EpisodeResult",
     "GpijaxError",
@@ -96,6 +100,7 @@ __all__ = [
     "SolverSettings",
     "Table",
     "World",
+    "build_mdp",
     "load_policy",
     "load_scenario",
     "run_seeds",

@@ -122,3 +122,19 @@ def test_memory_estimate_refuses_big_grids():
     assert 12 * n * 4 < estimate_memory(mdp) < n * mdp.K * 12
     with pytest.raises(GpijaxError, match="estimated peak memory .* exceeds"):
         check_memory(mdp, max_memory_gib=1.0)
+
+
+def test_solve_takes_the_discretized_problem_and_reports_through_a_callback(tiny_scenario):
+    settings = SolverSettings(**TINY)
+    mdp = build_mdp(tiny_scenario, settings)
+    records, lines = [], []
+    sol = solve(
+        mdp, settings, callback=records.append, progress=lines.append, scenario=tiny_scenario
+    )
+    ref = solve(tiny_scenario, settings)
+    assert [r["iteration"] for r in records] == list(range(1, len(sol.history) + 1))
+    assert records == sol.history  # every iteration's record, as it completed
+    assert len(lines) == len(records) + 2  # header, one line per improvement, summary
+    np.testing.assert_array_equal(sol.policy, ref.policy)
+    np.testing.assert_array_equal(sol.value, ref.value)
+    assert sol.mdp is mdp and sol.scenario == tiny_scenario
