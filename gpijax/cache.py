@@ -17,6 +17,7 @@ import os
 import time
 from pathlib import Path
 
+from .devices import is_main_process
 from .errors import OutputError, PolicyFileError
 from .policy_file import (
     PolicyTable,
@@ -121,6 +122,8 @@ def solve_cached(
             scenario, settings, max_memory_gib=max_memory_gib, progress=progress, devices=devices
         )
         table = table_from_solution(solution)
+        if not is_main_process():  # a multi-process solve: process 0 writes the files
+            return table, None
         try:
             write_policy(path, solution)
         except OutputError as exc:

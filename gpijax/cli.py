@@ -202,6 +202,30 @@ def _add_gpi_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_process_args(p: argparse.ArgumentParser) -> None:
+    """Multi-host flags of ``gpijax solve`` (``jax.distributed``)."""
+    p.add_argument(
+        "--coordinator",
+        default=None,
+        metavar="HOST:PORT",
+        help="multi-host solve: the coordinator (process 0) address (or $JAX_COORDINATOR_ADDRESS)",
+    )
+    p.add_argument(
+        "--num-processes",
+        type=_integer(1, 65536),
+        default=None,
+        metavar="N",
+        help="multi-host solve: number of processes (or $JAX_NUM_PROCESSES)",
+    )
+    p.add_argument(
+        "--process-id",
+        type=_integer(0, 65535),
+        default=None,
+        metavar="I",
+        help="multi-host solve: this process (or $JAX_PROCESS_ID); only 0 writes files",
+    )
+
+
 def _settings_from_args(args):
     from .settings import SolverSettings
 
@@ -310,6 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     solve = sub.add_parser("solve", help="solve the GPI policy (or load it from the cache)")
     _add_scenario_args(solve)
     _add_gpi_args(solve)
+    _add_process_args(solve)
     solve.add_argument("--force", action="store_true", help="recompute even on a cache hit")
     solve.add_argument("--out", metavar="F.h5", help="also write the policy file here")
     solve.add_argument("--quiet", action="store_true", help="no progress output")
@@ -458,6 +483,9 @@ def cmd_solve(args) -> int:
     scenario = _scenario(args)
     settings = _settings_from_args(args)
     from .cache import solve_cached
+    from .devices import is_main_process, start_processes
+
+    start_processes(args.coordinator, args.num_processes, args.process_id)
 
     _, path = solve_cached(
         scenario,
@@ -468,6 +496,9 @@ def cmd_solve(args) -> int:
         progress=None if args.quiet else print_progress,
         devices=args.devices,
     )
+    if not is_main_process():
+        print("policy: (written by process 0)")
+        return 0
     print(f"policy: {path if path is not None else '(not cached, see the warning)'}")
     if args.out:
         print(f"written: {args.out}")

@@ -56,3 +56,53 @@ def configure_cpu_devices(n: int | None = None) -> bool:
         flags = os.environ.get("XLA_FLAGS", "")
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
         return True
+
+
+def start_processes(
+    coordinator: str | None = None,
+    num_processes: int | None = None,
+    process_id: int | None = None,
+) -> bool:
+    """Join a multi-process (multi-host) run through ``jax.distributed.initialize``.
+
+    The arguments, else ``$JAX_COORDINATOR_ADDRESS``, ``$JAX_NUM_PROCESSES`` and
+    ``$JAX_PROCESS_ID``; with none of them this is a single-process run (returns False). Must run
+    before JAX starts its backend; the CPU devices per process are configured first. Every
+    process then sees every process's devices and a solve splits its time axis over all of them;
+    only process 0 writes policy files (:func:`is_main_process`).
+    """
+    from .errors import GpijaxError
+
+    coordinator = coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS") or None
+    if coordinator is None:
+        if num_processes is not None or process_id is not None:
+            raise GpijaxError("--num-processes/--process-id need --coordinator HOST:PORT")
+        return False
+    try:
+        n = int(num_processes if num_processes is not None else os.environ["JAX_NUM_PROCESSES"])
+        i = int(process_id if process_id is not None else os.environ["JAX_PROCESS_ID"])
+    except (KeyError, ValueError):
+        raise GpijaxError(
+            "--coordinator needs --num-processes N and --process-id I (or $JAX_NUM_PROCESSES and "
+            "$JAX_PROCESS_ID)"
+        ) from None
+    if n < 1 or not 0 <= i < n:
+        raise GpijaxError(f"--process-id {i} must lie in 0..{n - 1} (--num-processes {n})")
+    if not re.fullmatch(r"[^\s:]+:[0-9]{1,5}", coordinator):
+        raise GpijaxError(f"--coordinator {coordinator!r}: expected HOST:PORT, e.g. 10.0.0.1:1234")
+    configure_cpu_devices()
+    import jax
+
+    jax.distributed.initialize(coordinator_address=coordinator, num_processes=n, process_id=i)
+    return True
+
+
+def is_main_process() -> bool:
+    """True in a single-process run and in process 0 of a multi-process one."""
+    import sys
+
+    if "jax" not in sys.modules:
+        return True
+    import jax
+
+    return jax.process_index() == 0

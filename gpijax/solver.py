@@ -94,12 +94,17 @@ def _shard_map():
 
 
 def device_count(period: int, devices: int | None = None) -> int:
-    """Devices a solve of period T uses: ``devices`` (default all local ones), at most T."""
-    local = len(jax.local_devices())
-    n = local if devices is None else int(devices)
+    """Devices a solve of period T uses: ``devices`` (default all: every process's, after
+    :func:`gpijax.devices.start_processes`), at most T."""
+    every = len(jax.devices())
+    n = every if devices is None else int(devices)
     if n < 1:
         raise GpijaxError(f"devices must be at least 1, got {devices}")
-    return min(n, local, period)
+    if jax.process_count() > 1 and n < every:
+        raise GpijaxError(
+            f"--devices {n}: a multi-process solve uses every device ({every}); leave it out"
+        )
+    return min(n, every, period)
 
 
 def _cpu_devices_missed() -> bool:
@@ -127,7 +132,7 @@ class Operators:
         self.block = -(-period // n_dev)
         self.padded = self.block * n_dev
         T, Tb = period, self.block
-        mesh = Mesh(np.array(jax.local_devices()[:n_dev]), ("time",))
+        mesh = Mesh(np.array(jax.devices()[:n_dev]), ("time",))
         self.mesh = mesh
         T_ = P("time")
         self._data_spec = lambda data: jax.tree_util.tree_map(lambda _: T_, data)._replace(lu=P())
@@ -206,17 +211,26 @@ class Operators:
         extra = self.padded - x.shape[0]
         return x if extra == 0 else np.pad(x, [(0, extra)] + [(0, 0)] * (x.ndim - 1))
 
+    def _global(self, host: np.ndarray, sharding):
+        """A device array from a host array every process holds (each places its own shards)."""
+        return jax.make_array_from_callback(host.shape, sharding, lambda idx: host[idx])
+
     def put(self, data):
         """Place :class:`KernelData` (NumPy) on the devices, padded and sharded along time."""
         padded = jax.tree_util.tree_map(self.pad, data)._replace(lu=data.lu)
-        return jax.device_put(padded, self._named(self._data_spec(padded)))
+        shardings = self._named(self._data_spec(padded))
+        return jax.tree_util.tree_map(self._global, padded, shardings)
 
     def put_values(self, x: np.ndarray):
         """A value-shaped ``(T, NTH, NX, NY)`` array, padded and sharded along time."""
-        return jax.device_put(self.pad(np.asarray(x)), self.value_sharding)
+        return self._global(self.pad(np.asarray(x)), self.value_sharding)
 
     def take_values(self, x) -> np.ndarray:
-        """The real slices of a padded device array, as NumPy."""
+        """The real slices of a padded device array, as NumPy (gathered from every process)."""
+        if not x.is_fully_addressable:
+            from jax.experimental import multihost_utils
+
+            x = multihost_utils.process_allgather(x, tiled=True)
         return np.asarray(x)[: self.period]
 
     def improve(self, data, V, policy):
@@ -411,9 +425,7 @@ def solve(
         + (
             " (JAX was started before gpijax could ask for one CPU device per core: import"
             " gpijax.solver first or set XLA_FLAGS=--xla_force_host_platform_device_count=N)"
-            if backend == "cpu"
-            and devices is None
-            and len(jax.local_devices()) < cpu_device_count()
+            if backend == "cpu" and devices is None and _cpu_devices_missed()
             else ""
         )
     )

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 
 SCRIPT = textwrap.dedent(
@@ -69,3 +70,62 @@ def test_split_over_devices_gives_the_one_device_solution(period_s):
         # the same arithmetic per slice: values to float32 rounding, the same policy
         assert r["value_rel"] < 1e-6, (n, r)
         assert r["policy_diff"] == 0, (n, r)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_through_jax_distributed(tmp_path):
+    """``gpijax solve`` in two processes on localhost (CPU collectives): process 0 writes the
+    policy, process 1 writes nothing, and the policy equals a one-process solve."""
+    from gpijax.policy_file import load_policy
+
+    sets = ['reference.kind="circle"', "reference.radius=1.5", "reference.period_s=3.5"]
+    common = ["-m", "gpijax", "solve", "--res", "5x5x8", "--controls", "3x3", "--tol", "1e-6"]
+    common += [a for s in sets for a in ("--set", s)]
+    env = {
+        **os.environ,
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=1",
+        "GPIJAX_CACHE": str(tmp_path / "cache"),
+    }
+    port = _free_port()
+    procs = [
+        subprocess.Popen(
+            [sys.executable, *common, "--out", str(tmp_path / f"p{i}.h5"), "--quiet"]
+            + [
+                "--coordinator",
+                f"127.0.0.1:{port}",
+                "--num-processes",
+                "2",
+                "--process-id",
+                str(i),
+            ],
+            env={**env, "GPIJAX_CACHE": str(tmp_path / f"cache{i}")},
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in (0, 1)
+    ]
+    outs = [p.communicate(timeout=300) for p in procs]
+    for p, (_out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-2000:]
+    assert "written by process 0" in outs[1][0]
+    assert (tmp_path / "p0.h5").is_file() and not (tmp_path / "p1.h5").exists()
+    assert not (tmp_path / "cache1").exists()  # process 1 never writes the cache
+    one = subprocess.run(
+        [sys.executable, *common, "--out", str(tmp_path / "one.h5"), "--quiet"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert one.returncode == 0, one.stderr[-2000:]
+    a, b = load_policy(tmp_path / "p0.h5"), load_policy(tmp_path / "one.h5")
+    np.testing.assert_array_equal(a.policy, b.policy)
+    np.testing.assert_allclose(a.value, b.value, rtol=1e-6)
