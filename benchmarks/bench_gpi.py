@@ -8,6 +8,7 @@ Prints a table per section and writes ``benchmarks/results/gpi_<section>.json``.
 from __future__ import annotations
 
 import json
+import sys
 import tempfile
 from pathlib import Path
 
@@ -15,7 +16,7 @@ import numpy as np
 
 from benchmarks.common import gpijax_cmd, run_child, section_main, table, timeit, tracking_fields
 
-SECTIONS = ("solve", "sweep", "scaling", "cache", "tracking")
+SECTIONS = ("solve", "sweep", "scaling", "devices", "cache", "tracking")
 
 
 def bench_solve(quick: bool) -> dict:
@@ -202,6 +203,68 @@ def bench_scaling(quick: bool) -> dict:
         )
     )
     return {"scaling": rows}
+
+
+DEVICES_CHILD = """
+import json, sys, time
+import jax
+from gpijax.scenario import Scenario
+from gpijax.settings import SolverSettings
+from gpijax.solver import solve
+
+res, n = tuple(int(x) for x in sys.argv[1].split("x")), int(sys.argv[2])
+peak = {}
+
+def per_device(rec):
+    # bytes of the live device arrays on each device, after every iteration
+    use = {}
+    for a in jax.live_arrays():
+        for s in a.addressable_shards:
+            use[str(s.device)] = use.get(str(s.device), 0) + s.data.nbytes
+    for d, b in use.items():
+        peak[d] = max(peak.get(d, 0), b)
+
+t0 = time.perf_counter()
+sol = solve(Scenario(), SolverSettings(res=res), devices=n, callback=per_device)
+wall = time.perf_counter() - t0
+h = sol.history
+print(json.dumps({
+    "devices": n, "wall_s": wall, "iterations": len(h),
+    "improve_s_median": sorted(r["improve_s"] for r in h[1:])[len(h[1:]) // 2],
+    "device_gib_max": max(peak.values()) / 2**30, "device_gib_sum": sum(peak.values()) / 2**30,
+    "policy_sum": int(sol.policy.astype("int64").sum()), "value_sum": float(sol.value.sum()),
+}))
+"""
+
+
+def bench_devices(quick: bool) -> dict:
+    """Strong scaling of one solve over fake CPU devices (4 per process, ``--devices`` 1, 2, 4).
+
+    On a 2-core machine this shows the overhead and the memory split, not a speed-up beyond 2.
+    ``device_gib_max``: the most bytes of live device arrays (values, policies, kernel data) on
+    one device after any iteration; the halo moves one ``(NTH, NX, NY)`` slice per device per sweep.
+    """
+    cases = [("11x11x20", (1, 2, 4))] if quick else [("21x21x40", (1, 2, 4)), ("41x41x80", (1, 2))]
+    env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
+    rows = []
+    for res, counts in cases:
+        base = None
+        for n in counts:
+            r = run_child([sys.executable, "-c", DEVICES_CHILD, res, str(n)], env=env)
+            assert r["returncode"] == 0, r["stderr_tail"]
+            row = {"res": res, **json.loads(r["stdout_tail"].strip().splitlines()[-1])}
+            row["process_peak_rss_gib"] = r["peak_rss_gib"]
+            base = base or row
+            row["speedup"] = base["wall_s"] / row["wall_s"]
+            row["device_memory_ratio"] = row["device_gib_max"] / base["device_gib_max"]
+            row["same_policy"] = row.pop("policy_sum") == base["policy_sum"]
+            row["same_value_sum"] = abs(row.pop("value_sum") - base["value_sum"]) <= 1e-6 * abs(
+                base["value_sum"]
+            )
+            rows.append(row)
+            print(table([row], list(row)), flush=True)
+    print(table(rows, list(rows[0])))
+    return {"devices": rows}
 
 
 def bench_cache(quick: bool) -> dict:

@@ -285,6 +285,19 @@ def write_report() -> Path:
                 " measurement on the same MDP it took 142 s a sweep at 21x21x40.",
             )
         )
+    devices, qd = _load("gpi_devices")
+    if devices:
+        sections.append(
+            (
+                "Devices: one solve over fake CPU devices" + _tag(qd),
+                "Strong scaling in one process with 4 fake CPU devices on this 2-core machine"
+                " (`--devices` 1, 2, 4): beyond 2 it shows the overhead, not a speed-up."
+                " `device_gib_max`: the most bytes of live device arrays on one device (values,"
+                " policies, kernel data); the halo moves one (NTH, NX, NY) slice per device per"
+                " sweep. `same_policy`: the policy equals the one-device solve.\n\n"
+                + table(devices["devices"], list(devices["devices"][0])),
+            )
+        )
     if cache:
         sections.append(("Cache" + _tag(qc), table([cache["cache"]], list(cache["cache"]))))
     notes = [d["note"] for d in (scaling,) if d and d.get("note")]

@@ -93,6 +93,10 @@ def start_processes(
     configure_cpu_devices()
     import jax
 
+    try:  # CPU collectives across processes (the default in newer JAX; off in older ones)
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    except (AttributeError, KeyError, ValueError):
+        pass
     jax.distributed.initialize(coordinator_address=coordinator, num_processes=n, process_id=i)
     return True
 
