@@ -254,13 +254,12 @@ def bench_devices(quick: bool) -> dict:
             assert r["returncode"] == 0, r["stderr_tail"]
             row = {"res": res, **json.loads(r["stdout_tail"].strip().splitlines()[-1])}
             row["process_peak_rss_gib"] = r["peak_rss_gib"]
-            base = base or row
-            row["speedup"] = base["wall_s"] / row["wall_s"]
-            row["device_memory_ratio"] = row["device_gib_max"] / base["device_gib_max"]
-            row["same_policy"] = row.pop("policy_sum") == base["policy_sum"]
-            row["same_value_sum"] = abs(row.pop("value_sum") - base["value_sum"]) <= 1e-6 * abs(
-                base["value_sum"]
-            )
+            sums = row.pop("policy_sum"), row.pop("value_sum")
+            base = base or (row, sums)
+            row["speedup"] = base[0]["wall_s"] / row["wall_s"]
+            row["device_memory_ratio"] = row["device_gib_max"] / base[0]["device_gib_max"]
+            row["same_policy"] = sums[0] == base[1][0]
+            row["same_value_sum"] = abs(sums[1] - base[1][1]) <= 1e-6 * abs(base[1][1])
             rows.append(row)
             print(table([row], list(row)), flush=True)
     print(table(rows, list(rows[0])))
