@@ -39,7 +39,7 @@ from .dynamics import error_displacement
 from .mdp import DiscreteMDP
 from .transitions import AxisSpec, axis_rows
 
-TIE_RTOL = 1e-6  # relative gap below which two controls count as tied
+TIE_RTOL = 1e-6  # gap, relative to max(|Q|, ‖V‖∞), below which two controls count as tied
 LANES = 8  # ω is padded to a multiple of this (one AVX2 register of float32)
 V_BLOCK = 12  # controls v unrolled per block of the improvement body
 
@@ -243,7 +243,7 @@ def _axis_step(a, band, shift, axis: int, n: int, dmin: int, reach: int):
     return lax.dynamic_slice(Fp, starts, list(a.shape))
 
 
-def _improve_pair(k, V3, old, data: KernelData, shape: KernelShape):
+def _improve_pair(k, V3, old, data: KernelData, shape: KernelShape, tie_abs):
     """Greedy backup of one (t, θ) pair of the block: ``(min, argmin)`` over every control."""
     import jax.numpy as jnp
     from jax import lax
@@ -286,7 +286,7 @@ def _improve_pair(k, V3, old, data: KernelData, shape: KernelShape):
     u = arg * s.nw + lanes
     best = jnp.min(jnp.where(val == m[..., None], u, jnp.iinfo(jnp.int32).max), axis=-1)
     qo = jnp.min(jnp.where(lanes == old_w[..., None], q_old, jnp.inf), axis=-1)
-    tie = qo <= m + TIE_RTOL * jnp.maximum(jnp.abs(m), 1.0)
+    tie = qo <= m + jnp.maximum(TIE_RTOL * jnp.abs(m), tie_abs)
     return m, jnp.where(tie, old_k, best)
 
 
@@ -297,21 +297,26 @@ def _tiled(Vnext):
     return jnp.concatenate([Vnext] * 3, axis=1)
 
 
-def improve_block(data: KernelData, Vnext, old, shape: KernelShape):
+def improve_block(data: KernelData, Vnext, old, shape: KernelShape, tie_abs=TIE_RTOL):
     """Improvement of a block of slices: ``(T V, greedy policy)``, both ``(Tb, NTH, NX, NY)``.
 
     Args:
         data: the block's :class:`KernelData` (leading axis Tb).
         Vnext: ``(Tb, NTH, NX, NY)`` value of each slice's successor.
-        old: previous policy (``-1`` for none): kept where it ties the minimum.
+        old: previous policy (``-1`` for none): kept where it ties the minimum, i.e. where its
+            value is within ``max(TIE_RTOL · |min|, tie_abs)`` of it.
         shape: static sizes.
+        tie_abs: absolute tie threshold (the solver passes its tolerance times ``‖V‖∞``: values
+            are resolved no better, so closer controls are ties even in states of small value).
     """
     import jax.numpy as jnp
     from jax import lax
 
     Tb = Vnext.shape[0]
     V3 = _tiled(Vnext)
-    m, best = lax.map(lambda k: _improve_pair(k, V3, old, data, shape), jnp.arange(Tb * shape.nth))
+    m, best = lax.map(
+        lambda k: _improve_pair(k, V3, old, data, shape, tie_abs), jnp.arange(Tb * shape.nth)
+    )
     grid = (Tb, shape.nth, shape.nx, shape.ny)
     return m.reshape(grid) + data.ls, best.reshape(grid)
 

@@ -163,8 +163,9 @@ class Operators:
         def vmax(x):
             return lax.pmax(jnp.max(jnp.where(valid()[:, None, None, None], x, 0.0)), "time")
 
-        def improve_local(data, V, policy):
-            TV, pol = improve_block(data, successor(V), policy, shape)
+        def improve_local(data, V, policy, tie):
+            tie_abs = tie * jnp.maximum(1.0, vmax(jnp.abs(V)))  # ties relative to the value scale
+            TV, pol = improve_block(data, successor(V), policy, shape, tie_abs)
             changed = jnp.sum(jnp.where(valid()[:, None, None, None], pol != policy, False))
             stats = jnp.stack(
                 [
@@ -190,12 +191,12 @@ class Operators:
 
         smap = _shard_map()
         self._improve = jax.jit(
-            lambda data, V, pol: smap(
+            lambda data, V, pol, tie: smap(
                 improve_local,
                 mesh=mesh,
-                in_specs=(self._data_spec(data), T_, T_),
+                in_specs=(self._data_spec(data), T_, T_, P()),
                 out_specs=(T_, T_, P()),
-            )(data, V, pol)
+            )(data, V, pol, tie)
         )
         self._evaluate = jax.jit(
             lambda data, V, pol, n, tol: smap(
@@ -233,9 +234,10 @@ class Operators:
             x = multihost_utils.process_allgather(x, tiled=True)
         return np.asarray(x)[: self.period]
 
-    def improve(self, data, V, policy):
-        """``(T V, greedy policy, [‖T V − V‖∞, ‖T V‖∞, changed count])``."""
-        return self._improve(data, V, policy)
+    def improve(self, data, V, policy, tie: float = TIE_RTOL):
+        """``(T V, greedy policy, [‖T V − V‖∞, ‖T V‖∞, changed count])``; the previous action is
+        kept where its value is within ``tie · max(1, ‖V‖∞)`` of the minimum."""
+        return self._improve(data, V, policy, jnp.float32(tie))
 
     def evaluate(self, data, V, policy, max_sweeps: int, tol: float):
         """Up to ``max_sweeps`` sweeps of ``V ← ℓ_π + γ P_π V``; stop when one moves V < tol."""
@@ -446,7 +448,12 @@ def solve(
     final_sweeps = FINAL_SWEEPS if settings.eval_sweeps > 0 else 0
     for it in range(1, settings.max_iter + 1):
         t0 = time.perf_counter()
-        TV, new_policy, stats = ops.improve(data, V, policy)
+        # controls within TIE_RTOL of the value scale are ties (float32 resolves ~1e-7 of it):
+        # relative to each state's own value, a few low-value states kept switching between
+        # near-equal controls as V settled and held off the stable-policy test (measured at
+        # 41x41x80: 35 improvements instead of 22). A looser tie (the tolerance itself) stalls
+        # the residual at the tolerance: kept actions then cost up to the tie gap.
+        TV, new_policy, stats = ops.improve(data, V, policy, TIE_RTOL)
         residual, norm, n_changed = (float(x) for x in np.asarray(stats))
         t_imp = time.perf_counter() - t0
         scale = max(1.0, norm)
