@@ -48,7 +48,7 @@ if TYPE_CHECKING:  # the MDP module imports JAX; this one never does
 
 FORMAT = "gpijax-policy"
 FORMAT_VERSION = 1
-SOLVER_VERSION = "mpi-2"  # bump when the numerics of a solve change (2: float64 shift rows)
+SOLVER_VERSION = "mpi-3"  # bump when the numerics of a solve change (3: shift rows, scale ties)
 
 
 def _digest(obj) -> str:
