@@ -1,4 +1,4 @@
-r"""Transition probabilities on the error grid, in JAX (jit-compiled, batched).
+r"""Transition probabilities on the error grid: the 1-D rows of each axis (NumPy or JAX).
 
 The error dynamics (seed eq. 5-6) have additive, state-independent Gaussian noise with a
 diagonal covariance, and the grid is a tensor product, so the next-state distribution of every
@@ -20,6 +20,8 @@ where each row depends only on the noise-free mean along its axis. Two models (`
 
 Means that leave the position grid are clamped to its boundary; θ is periodic. Rows have a fixed
 width K1 per axis, so a full distribution is ``K = K1x·K1y·K1θ`` (index, probability) pairs.
+The solver computes every row once per solve with ``xp=numpy`` in float64
+(:func:`gpijax.kernels.kernel_data`); ``xp=jax.numpy`` works inside jitted code too.
 
 Example::
 
