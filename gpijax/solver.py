@@ -218,7 +218,7 @@ class Operators:
 
     def put(self, data):
         """Place :class:`KernelData` (NumPy) on the devices, padded and sharded along time."""
-        padded = jax.tree_util.tree_map(self.pad, data)._replace(lu=data.lu)
+        padded = jax.tree_util.tree_map(self.pad, data._replace(lu=None))._replace(lu=data.lu)
         shardings = self._named(self._data_spec(padded))
         return jax.tree_util.tree_map(self._global, padded, shardings)
 

@@ -138,3 +138,22 @@ def test_solve_takes_the_discretized_problem_and_reports_through_a_callback(tiny
     np.testing.assert_array_equal(sol.policy, ref.policy)
     np.testing.assert_array_equal(sol.value, ref.value)
     assert sol.mdp is mdp and sol.scenario == tiny_scenario
+
+
+def test_many_speeds_loop_over_blocks_and_match_exact_pi(tiny_scenario):
+    """25 speeds (more than the period, and more than two unrolled blocks of 12): the
+    improvement loops over blocks of speeds and still finds the exact solution."""
+    settings = SolverSettings(**{**TINY, "controls": (25, 3)})
+    arr = mdp_arrays(tiny_scenario, settings)
+    V_ex, pi_ex, Q_ex = exact_policy_iteration(
+        arr["next_index"], arr["prob"], arr["stage_cost"], arr["gamma"]
+    )
+    sol = solve(tiny_scenario, settings)
+    assert sol.converged
+    T, S = V_ex.shape
+    np.testing.assert_allclose(
+        sol.value.reshape(T, S), V_ex, rtol=1e-5, atol=1e-5 * np.abs(V_ex).max()
+    )
+    pi = sol.policy.reshape(T, S)
+    q_sol = np.take_along_axis(Q_ex, pi[..., None], axis=-1)[..., 0]
+    np.testing.assert_allclose(q_sol, Q_ex.min(axis=-1), rtol=1e-5, atol=1e-5 * np.abs(V_ex).max())
