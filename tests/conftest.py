@@ -1,5 +1,6 @@
 import os
 
+import numpy as np
 import pytest
 
 from gpijax.scenario import load_scenario
@@ -46,3 +47,24 @@ def _copy_and_edit(src, dst, edit):
 def copy_and_edit():
     """A crafted copy of a policy file: ``copy_and_edit(src, dst, edit) -> dst``."""
     return _copy_and_edit
+
+
+def _assert_matches_exact(sol, V_ex, pi_ex, Q_ex, max_differing: float = 0.05) -> None:
+    """A solve against an exact solution ``(V, π, Q)`` of shape ``(T, S[, U])``: converged,
+    values to 1e-5 relative, and the same policy up to ties (where the actions differ, both are
+    optimal under the exact Q to 1e-5), with fewer than ``max_differing`` of the states differing."""
+    assert sol.converged
+    T, S = V_ex.shape
+    V = sol.value.reshape(T, S).astype(float)
+    np.testing.assert_allclose(V, V_ex, rtol=1e-5, atol=1e-5 * np.abs(V_ex).max())
+    pi = sol.policy.reshape(T, S)
+    diff = pi != pi_ex
+    q_sol = np.take_along_axis(Q_ex, pi[..., None], axis=-1)[..., 0]
+    np.testing.assert_allclose(q_sol[diff], Q_ex.min(axis=-1)[diff], rtol=1e-5)
+    assert diff.mean() < max_differing
+
+
+@pytest.fixture
+def assert_matches_exact():
+    """:func:`_assert_matches_exact` as a fixture (tests import nothing from conftest)."""
+    return _assert_matches_exact

@@ -203,18 +203,8 @@ def test_independent_rows_are_distributions(case):
     np.testing.assert_allclose(np.sum(marg * off, axis=-1), 0.0, rtol=0, atol=1e-12)
 
 
-def test_solver_matches_independent_discretization(case):
-    sol, V_ex, pi_ex, Q_ex = case["sol"], case["V_ex"], case["pi_ex"], case["Q_ex"]
-    assert sol.converged
-    T, S = V_ex.shape
+def test_solver_matches_independent_discretization(case, assert_matches_exact):
+    sol = case["sol"]
     assert sol.value.shape == sol.policy.shape == case["mdp"].grid.shape
     assert sol.value.dtype == np.float32
-    V = sol.value.reshape(T, S).astype(float)
-    np.testing.assert_allclose(V, V_ex, rtol=1e-5, atol=1e-5 * np.abs(V_ex).max())
-    pi = sol.policy.reshape(T, S)
-    diff = pi != pi_ex
-    # equal up to ties: where they differ, both actions are optimal under the exact Q
-    q_sol = np.take_along_axis(Q_ex, pi[..., None], axis=-1)[..., 0]
-    q_best = Q_ex.min(axis=-1)
-    np.testing.assert_allclose(q_sol[diff], q_best[diff], rtol=1e-5)
-    assert diff.mean() < 0.05
+    assert_matches_exact(sol, case["V_ex"], case["pi_ex"], case["Q_ex"])

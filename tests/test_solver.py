@@ -49,24 +49,11 @@ def exact_policy_iteration(nxt, prob, cost, gamma, iters=100):
 
 
 @pytest.mark.parametrize("transition", ["interp", "gaussian"])
-def test_matches_exact_policy_iteration(tiny_scenario, transition):
+def test_matches_exact_policy_iteration(tiny_scenario, transition, assert_matches_exact):
     settings = SolverSettings(transition=transition, **TINY)
     arr = mdp_arrays(tiny_scenario, settings)
-    V_ex, pi_ex, Q_ex = exact_policy_iteration(
-        arr["next_index"], arr["prob"], arr["stage_cost"], arr["gamma"]
-    )
-    sol = solve(tiny_scenario, settings, verbose=False)
-    assert sol.converged
-    T, S = V_ex.shape
-    V = sol.value.reshape(T, S).astype(float)
-    np.testing.assert_allclose(V, V_ex, rtol=1e-5, atol=1e-5 * np.abs(V_ex).max())
-    pi = sol.policy.reshape(T, S)
-    diff = pi != pi_ex
-    # the same policy up to ties: where they differ, both actions are optimal under the exact Q
-    q_sol = np.take_along_axis(Q_ex, pi[..., None], axis=-1)[..., 0]
-    q_best = Q_ex.min(axis=-1)
-    np.testing.assert_allclose(q_sol[diff], q_best[diff], rtol=1e-5)
-    assert diff.mean() < 0.05
+    exact = exact_policy_iteration(arr["next_index"], arr["prob"], arr["stage_cost"], arr["gamma"])
+    assert_matches_exact(solve(tiny_scenario, settings), *exact)
 
 
 def test_improvement_kernel_equals_table_backup(tiny_scenario):
@@ -140,20 +127,10 @@ def test_solve_takes_the_discretized_problem_and_reports_through_a_callback(tiny
     assert sol.mdp is mdp and sol.scenario == tiny_scenario
 
 
-def test_many_speeds_loop_over_blocks_and_match_exact_pi(tiny_scenario):
+def test_many_speeds_loop_over_blocks_and_match_exact_pi(tiny_scenario, assert_matches_exact):
     """25 speeds (more than the period, and more than two unrolled blocks of 12): the
     improvement loops over blocks of speeds and still finds the exact solution."""
     settings = SolverSettings(**{**TINY, "controls": (25, 3)})
     arr = mdp_arrays(tiny_scenario, settings)
-    V_ex, pi_ex, Q_ex = exact_policy_iteration(
-        arr["next_index"], arr["prob"], arr["stage_cost"], arr["gamma"]
-    )
-    sol = solve(tiny_scenario, settings)
-    assert sol.converged
-    T, S = V_ex.shape
-    np.testing.assert_allclose(
-        sol.value.reshape(T, S), V_ex, rtol=1e-5, atol=1e-5 * np.abs(V_ex).max()
-    )
-    pi = sol.policy.reshape(T, S)
-    q_sol = np.take_along_axis(Q_ex, pi[..., None], axis=-1)[..., 0]
-    np.testing.assert_allclose(q_sol, Q_ex.min(axis=-1), rtol=1e-5, atol=1e-5 * np.abs(V_ex).max())
+    exact = exact_policy_iteration(arr["next_index"], arr["prob"], arr["stage_cost"], arr["gamma"])
+    assert_matches_exact(solve(tiny_scenario, settings), *exact)
