@@ -24,8 +24,9 @@ Layout: ``V`` and policies are ``(T, NTH, NX, NY)`` inside the solver (θ outerm
 so the θ band reads whole x-y planes), ω innermost and padded to a multiple of 8 lanes with
 ``+inf`` control cost (pads never win). The improvement maps over ``(t, θ)`` pairs; its body
 loops over v (unrolled, in blocks), keeps a running minimum over v per ω lane, and picks the
-first minimising control ``u = iv · NW + iw`` (today's tie rule: the previous action is kept
-where it is within ``TIE_RTOL`` of the minimum).
+first minimising control ``u = iv · NW + iw``; the previous action is kept where its value is
+within ``max(TIE_RTOL · |min|, tie_abs)`` of the minimum (the solver passes ``TIE_RTOL · ‖V‖∞``:
+float32's resolution of the values).
 """
 
 from __future__ import annotations
