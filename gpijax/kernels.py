@@ -27,6 +27,15 @@ loops over v (unrolled, in blocks), keeps a running minimum over v per ω lane, 
 first minimising control ``u = iv · NW + iw``; the previous action is kept where its value is
 within ``max(TIE_RTOL · |min|, tie_abs)`` of the minimum (the solver passes ``TIE_RTOL · ‖V‖∞``:
 float32's resolution of the values).
+
+Example (the arrays of a 5x5x8 grid with 3x3 controls; T = 100 slices)::
+
+    >>> from gpijax import Scenario, SolverSettings, build_mdp
+    >>> data, shape = kernel_data(build_mdp(Scenario(), SolverSettings(res=(5, 5, 8), controls=(3, 3))))
+    >>> data.x.band.shape  # (T, NTH, NV, n + 1 positions, band taps)
+    (100, 8, 3, 6, 6)
+    >>> shape.nwp, data.th_band.shape  # ω padded to 8 lanes; θ band of 7 offsets
+    (8, (100, 8, 7))
 """
 
 from __future__ import annotations
