@@ -20,6 +20,21 @@ import numpy as np
 from benchmarks.common import section_main, table, timeit
 
 SECTIONS = ("floor", "mdptools", "latency")
+#: The columns of the floor table (here and in RESULTS.md).
+FLOOR_COLUMNS = [
+    "res",
+    "jax_devices",
+    "jax_s",
+    "numba_f32_s",
+    "numba_f64_s",
+    "numpy_s",
+    "arithmetic_at_peak_s",
+    "jax_over_numba_f32",
+    "jax_over_arithmetic",
+    "numba_f32_over_arithmetic",
+    "numpy_over_jax",
+    "max_rel_diff_jax_numba_f32",
+]
 
 
 def _peak_fma_per_s() -> tuple[float, str]:
@@ -99,23 +114,7 @@ def bench_floor(quick: bool) -> dict:
         "max_rel_diff_jax_numba_f32": float(np.max(np.abs(vj - vf) / np.maximum(np.abs(vf), 1))),
         "numba_threads": __import__("numba").get_num_threads(),
     }
-    print(
-        table(
-            [row],
-            [
-                "res",
-                "jax_devices",
-                "jax_s",
-                "numba_f32_s",
-                "numba_f64_s",
-                "numpy_s",
-                "arithmetic_at_peak_s",
-                "jax_over_numba_f32",
-                "jax_over_arithmetic",
-                "numpy_over_jax",
-            ],
-        )
-    )
+    print(table([row], FLOOR_COLUMNS))
     return {"floor": row}
 
 

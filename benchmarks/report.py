@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from benchmarks.bench_tools import FLOOR_COLUMNS
 from benchmarks.common import RESULTS, table
 
 REPORT = Path(__file__).resolve().parent / "RESULTS.md"
@@ -260,23 +261,7 @@ def write_report() -> Path:
         sections.append(
             (
                 "The CPU floor: one improvement sweep five ways, one run" + _tag(qf),
-                table(
-                    [r],
-                    [
-                        "res",
-                        "jax_devices",
-                        "jax_s",
-                        "numba_f32_s",
-                        "numba_f64_s",
-                        "numpy_s",
-                        "arithmetic_at_peak_s",
-                        "jax_over_numba_f32",
-                        "jax_over_arithmetic",
-                        "numba_f32_over_arithmetic",
-                        "numpy_over_jax",
-                        "max_rel_diff_jax_numba_f32",
-                    ],
-                )
+                table([r], FLOOR_COLUMNS)
                 + "\n\n`numba_f32`: the fastest float32 loop we wrote (`benchmarks/numba_fast.py`);"
                 " `numba_f64`: a straightforward float64 loop; `numpy`: the vectorized NumPy sweep"
                 " extrapolated from 2 slices; `arithmetic_at_peak`: the sweep's "

@@ -316,8 +316,8 @@ def improve_block(data: KernelData, Vnext, old, shape: KernelShape, tie_abs=TIE_
         old: previous policy (``-1`` for none): kept where it ties the minimum, i.e. where its
             value is within ``max(TIE_RTOL · |min|, tie_abs)`` of it.
         shape: static sizes.
-        tie_abs: absolute tie threshold (the solver passes its tolerance times ``‖V‖∞``: values
-            are resolved no better, so closer controls are ties even in states of small value).
+        tie_abs: absolute tie threshold (the solver passes ``TIE_RTOL · max(1, ‖V‖∞)``: float32
+            resolves values no better, so closer controls are ties even in states of small value).
     """
     import jax.numpy as jnp
     from jax import lax
@@ -364,11 +364,16 @@ def _evaluate_slice(args, shape: KernelShape):
     return lpi + s.gamma * ev
 
 
-def evaluate_block(data: KernelData, Vnext, policy, shape: KernelShape):
-    """``ℓ_π + γ P_π V_{t+1}`` for a block of slices (no stored transition tables)."""
+def policy_cost(data: KernelData, policy, shape: KernelShape):
+    """``ℓ_π = ℓ_s + ℓ_u(π)`` of a block of slices (fixed while a policy is evaluated)."""
+    return data.ls + data.lu[policy // shape.nw, policy % shape.nw]
+
+
+def evaluate_block(data: KernelData, Vnext, policy, lpi, shape: KernelShape):
+    """``ℓ_π + γ P_π V_{t+1}`` for a block of slices (no stored transition tables); ``lpi`` is
+    :func:`policy_cost`, computed once per evaluation rather than in every sweep."""
     from jax import lax
 
-    lpi = data.ls + data.lu[policy // shape.nw, policy % shape.nw]
     return lax.map(
         lambda args: _evaluate_slice(args, shape),
         (

@@ -50,6 +50,7 @@ from .kernels import (
     improve_block,
     kernel_bytes,
     kernel_data,
+    policy_cost,
 )
 from .mdp import DiscreteMDP, build_axes, build_mdp, error_grid
 from .policy_file import Solution
@@ -177,13 +178,15 @@ class Operators:
             return TV, pol, stats
 
         def evaluate_local(data, V, policy, max_sweeps, tol):
+            lpi = policy_cost(data, policy, shape)  # loop-invariant
+
             def cond(c):
                 n, _, delta = c
                 return (n < max_sweeps) & (delta >= tol)
 
             def body(c):
                 n, Vb, _ = c
-                Vn = evaluate_block(data, successor(Vb), policy, shape)
+                Vn = evaluate_block(data, successor(Vb), policy, lpi, shape)
                 return n + 1, Vn, vmax(jnp.abs(Vn - Vb))
 
             n, Vb, delta = lax.while_loop(cond, body, (0, V, jnp.float32(jnp.inf)))
