@@ -79,7 +79,7 @@ def bench_tracking(quick: bool) -> dict:
             ("tuned", CECSettings.legacy(horizon=10, margin=0.16)),
             ("tuned", CECSettings.legacy(horizon=10, margin=0.25)),
             ("tuned", CECSettings(horizon=10, terminal="quadratic")),
-            ("tuned", CECSettings(horizon=10, shooting="single")),
+            ("tuned", CECSettings(horizon=10, shooting="single", layout="blocks")),
             ("tuned", CECSettings(horizon=10, terminal="gpi")),
         ]
     rows = []

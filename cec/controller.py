@@ -89,23 +89,18 @@ class CECController:
         if self._x is not None and self.settings.warm_start:
             u, e, s = lay.split(self._x)
             u = np.vstack([u[1:], u[-1:]])
-            parts = [u.ravel()]
             if e is not None:
                 # shift the errors and propagate the last one with the repeated control
                 ks = (k + self.settings.horizon - 1) % self.T
                 last = error_step(
                     e[-1], u[-1], self.ref[ks], self.ref[ks + 1], self.scenario.robot.dt
                 )
-                parts.append(np.vstack([e[1:], last[None]]).ravel())
-            parts.append(np.vstack([s[1:], s[-1:]]).ravel())
-            return np.concatenate(parts)
+                e = np.vstack([e[1:], last[None]])
+            return lay.pack(u, e, np.vstack([s[1:], s[-1:]]), e0)
         # cold start: hold still, errors constant
-        u = np.tile(
-            [0.5 * (self.scenario.robot.v_min + self.scenario.robot.v_max), 0.0],
-            self.settings.horizon,
-        )
-        e = np.tile(e0, self.settings.horizon) if lay.multiple_shooting else np.zeros(0)
-        return np.concatenate([u, e, np.zeros(lay.n_s)])
+        N = self.settings.horizon
+        u = np.tile([0.5 * (self.scenario.robot.v_min + self.scenario.robot.v_max), 0.0], (N, 1))
+        return lay.pack(u, np.tile(e0, (N, 1)), None, e0)
 
     def crossed_discs(self, k: int) -> list[int]:
         """Discs whose margin ``r_j + m_i`` the reference ``r_{k+i}`` enters for some i = 1..N."""
@@ -166,16 +161,14 @@ class CECController:
         th = np.concatenate([th, th[-1:]])  # θ_0..θ_N
         w = np.clip(wrap_angle(np.diff(th)) / dt, rb.w_min, rb.w_max)[:N]
         u = np.stack([v, w], axis=1)
-        parts = [u.ravel()]
+        e = None
         if self.layout.multiple_shooting:
             e2, prev = [], float(wrap_angle(s[2] - ref[0, 2]))
             for i in range(1, N + 1):
                 prev = prev + float(wrap_angle(th[i] - ref[i, 2] - prev))
                 e2.append(prev)
             e = np.column_stack([pts - ref[1:, :2], e2])
-            parts.append(e.ravel())
-        parts.append(np.zeros(self.layout.n_s))
-        return np.concatenate(parts)
+        return self.layout.pack(u, e, None, tracking_error(s, ref[0]))
 
     def solve(self, k: int, state, x0=None) -> tuple[np.ndarray, dict]:
         """Solve the NLP of step ``k`` at ``state``: returns ``(decision vector, stats)``.
@@ -186,14 +179,19 @@ class CECController:
         if self._step_key != key:  # the detour solves of a step share its parameters and bounds
             e0 = tracking_error(np.asarray(state, dtype=float), self.ref[k % self.T])
             lbg, ubg = stage_bounds(self.bounds, self.layout, self.scenario, self.settings, state)
-            self._step_key, self._step_data = key, (e0, self.parameters(k, e0), lbg, ubg)
-        e0, p, lbg, ubg = self._step_data
+            lbx, ubx = self.bounds["lbx"], self.bounds["ubx"]
+            if self.layout.e0_idx is not None:  # stages: e_0 is a variable fixed by its bounds
+                lbx, ubx = lbx.copy(), ubx.copy()
+                lbx[self.layout.e0_idx] = ubx[self.layout.e0_idx] = e0
+            data = (e0, self.parameters(k, e0), lbx, ubx, lbg, ubg)
+            self._step_key, self._step_data = key, data
+        e0, p, lbx, ubx, lbg, ubg = self._step_data
         warm = x0 is None
         args = dict(
             x0=self._initial_guess(k, e0) if warm else x0,
             p=p,
-            lbx=self.bounds["lbx"],
-            ubx=self.bounds["ubx"],
+            lbx=lbx,
+            ubx=ubx,
             lbg=lbg,
             ubg=ubg,
         )
@@ -201,7 +199,7 @@ class CECController:
             warm
             and self._lam_x is not None
             and self.settings.warm_start
-            and self.settings.solver == "ipopt"
+            and self.settings.solver in ("ipopt", "fatrop")
         ):
             args["lam_x0"], args["lam_g0"] = self._lam_x, self._lam_g
         sol = self.solver(**args)
@@ -239,9 +237,8 @@ class CECController:
             if self._x is not None:
                 plan = self.layout.split(self._x)[0]
                 u = plan[1] if len(plan) > 1 else plan[0]
-                self._x = np.concatenate(
-                    [np.vstack([plan[1:], plan[-1:]]).ravel(), self._x[self.layout.n_u :]]
-                )
+                self._x = self._x.copy()
+                self._x[self.layout.u_idx] = np.vstack([plan[1:], plan[-1:]])
             else:
                 u = np.array([self.scenario.robot.v_min, 0.0])
             u = self._safe_fallback(state, u)

@@ -105,41 +105,66 @@ from .settings import CECSettings
 
 @dataclass
 class NLPLayout:
-    """Sizes and index ranges of the decision vector and the constraints.
+    """Where each block of the plan lives in the decision vector, and the constraint rows set per solve.
 
-    ``hard_rows`` ``(n_obs,)`` and ``wall_rows`` ``(N, 2)`` are the constraint rows whose bounds
-    depend on the current position (the hard inner margin of step 1, the workspace ``p_x, p_y``
-    of steps 1..N); ``hard_rows`` is empty without a hard margin.
+    Two orders of the same variables (:data:`cec.settings.LAYOUTS`):
+
+    - ``stages`` (for every solver; required by ``fatrop``): stage by stage,
+      ``x = (e_0, u_0, e_1, u_1, s_1, …, e_{N-1}, u_{N-1}, s_{N-1}, e_N, s_N)`` (state first, then the
+      stage's controls and slacks), the current error ``e_0`` a variable fixed by its bounds, and
+      the constraints grouped per stage in the same order: stage k's dynamics gap
+      ``e_{k+1} − g(e_k, u_k)`` then its path rows (discs, hard margin, workspace of ``p_k``);
+    - ``blocks`` (the 0.1.0 order): ``x = (U, E, S)``, ``e_0`` a parameter; rows per step
+      (dynamics gap of step k, then the path rows of ``p_{k+1}``).
+
+    Index arrays: ``u_idx`` ``(N, 2)``, ``e_idx`` ``(N, 3)`` for ``e_1..e_N`` (``None`` with single
+    shooting), ``s_idx`` ``(N, n_obs)`` for the slacks of ``p_1..p_N``, ``e0_idx`` ``(3,)`` (``None`` in
+    ``blocks``). ``hard_rows`` ``(n_obs,)`` and ``wall_rows`` ``(N, 2)`` are the constraint rows whose
+    bounds depend on the current position (the hard inner margin of step 1, the workspace ``p_x, p_y``
+    of steps 1..N); ``hard_rows`` is empty without a hard margin. ``equality`` flags the rows that are
+    equalities (the dynamics gaps), as fatrop's structure detection wants them.
     """
 
     N: int
     n_obs: int
     multiple_shooting: bool
+    order: str = "blocks"
+    n_x: int = 0
+    u_idx: np.ndarray | None = None
+    e_idx: np.ndarray | None = None
+    s_idx: np.ndarray | None = None
+    e0_idx: np.ndarray | None = None
     hard_rows: np.ndarray | None = None
     wall_rows: np.ndarray | None = None
+    equality: np.ndarray | None = None
 
     @property
     def n_u(self) -> int:
         return 2 * self.N
 
     @property
-    def n_e(self) -> int:
-        return 3 * self.N if self.multiple_shooting else 0
-
-    @property
     def n_s(self) -> int:
         return self.n_obs * self.N
 
-    @property
-    def n_x(self) -> int:
-        return self.n_u + self.n_e + self.n_s
-
     def split(self, x: np.ndarray):
         """``(U (N, 2), E (N, 3) or None, S (N, n_obs))`` from a decision vector."""
-        u = x[: self.n_u].reshape(self.N, 2)
-        e = x[self.n_u : self.n_u + self.n_e].reshape(self.N, 3) if self.multiple_shooting else None
-        s = x[self.n_u + self.n_e :].reshape(self.N, self.n_obs)
-        return u, e, s
+        x = np.asarray(x, dtype=float).ravel()
+        e = x[self.e_idx] if self.e_idx is not None else None
+        return x[self.u_idx], e, x[self.s_idx]
+
+    def pack(self, u, e=None, s=None, e0=None) -> np.ndarray:
+        """The decision vector of a plan: controls ``u`` ``(N, 2)``, errors ``e`` ``(N, 3)`` (multiple
+        shooting), slacks ``s`` ``(N, n_obs)`` (default 0) and, in ``stages``, the current error ``e0``
+        (default 0; its bounds fix it anyway)."""
+        x = np.zeros(self.n_x)
+        x[self.u_idx] = u
+        if self.e_idx is not None and e is not None:
+            x[self.e_idx] = e
+        if s is not None:
+            x[self.s_idx] = s
+        if self.e0_idx is not None and e0 is not None:
+            x[self.e0_idx] = e0
+        return x
 
 
 #: Inside the hard margin the next position may get this much (× σ_p) closer than the current one:
@@ -214,26 +239,32 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     """Build the NLP solver once. Returns ``(solver, layout, bounds)``; parameters as documented above.
 
     ``bounds`` holds the constant bounds; the rows in ``layout.hard_rows`` and ``layout.wall_rows``
-    are placeholders to be set per solve with :func:`stage_bounds`.
+    (and, in the ``stages`` layout, the bounds of ``e_0``) are set per solve with :func:`stage_bounds`.
     """
     N = settings.horizon
     dt = scenario.robot.dt
     c = scenario.cost
     obstacles = scenario.world.obstacles
+    n_obs = len(obstacles)
     sigma_p = position_noise_std(scenario)
     margins = margin_sequence(settings, sigma_p)
     band = float(margins[-1]) + sigma_p  # where the stop and facing costs act (ramp over σ_p)
-    lay = NLPLayout(N=N, n_obs=len(obstacles), multiple_shooting=settings.shooting == "multiple")
+    multiple = settings.shooting == "multiple"
+    stages = settings.layout == "stages"
 
-    x = ca.SX.sym("x", lay.n_x)
-    U = ca.reshape(x[: lay.n_u], 2, N)
-    S = ca.reshape(x[lay.n_u + lay.n_e :], max(lay.n_obs, 1), N) if lay.n_obs else None
-    e0 = ca.SX.sym("e0", 3)
+    # symbols: the errors e_0..e_N (e_0 a parameter in "blocks"), controls u_0..u_{N-1},
+    # slacks s_1..s_N of the disc rows of p_1..p_N
+    e_sym = [ca.SX.sym(f"e{k}", 3) for k in range(N + 1)]
+    u_sym = [ca.SX.sym(f"u{k}", 2) for k in range(N)]
+    s_sym = [ca.SX.sym(f"s{k + 1}", n_obs) for k in range(N)]
     R_ = ca.SX.sym("r", 2, N + 1)  # reference positions r_0..r_N
     A_ = ca.SX.sym("alpha", N)  # headings α_0..α_{N-1}
     D_ = ca.SX.sym("dalpha", N)  # wrap(α_{k+1} - α_k)
     t_term = ca.SX.sym("t_term")
-    p = ca.vertcat(e0, ca.vec(R_), A_, D_, t_term)
+    # the parameters start with e_0 in both layouts (in "stages" that slot is unused: e_0 is a
+    # variable there), so one parameter vector serves both
+    e0_slot = ca.SX.sym("e0_unused", 3) if stages else e_sym[0]
+    p = ca.vertcat(e0_slot, ca.vec(R_), A_, D_, t_term)
 
     R0, R1 = c.R
     cost_model = stage_cost_model(scenario, settings)
@@ -242,89 +273,124 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     def tracking(e):
         return cost_model.tracking_cost(e[0], e[1], e[2], cos=ca.cos, sqrt=ca.sqrt, eps=eps)
 
-    cost = 0
-    g, lbg, ubg = [], [], []
-    hard_rows = np.zeros(lay.n_obs if settings.hard_margin is not None else 0, dtype=int)
-    wall_rows = np.zeros((N, 2), dtype=int)
-    n_g = 0
-
-    def add(expr, lo, hi):
-        nonlocal n_g
-        g.append(expr)
-        lbg.extend(lo)
-        ubg.extend(hi)
-        n_g += len(lo)
-        return n_g - len(lo)
-
-    e = e0
-    Es = [e0]
-    pk = e0[:2] + R_[:, 0]
+    # the predicted errors: decision variables (multiple shooting) or the rollout (single)
+    E = [e_sym[0]]
+    gaps = []  # gaps[k] = e_{k+1} - g(e_k, u_k), the dynamics rows of step k
     for k in range(N):
-        u = U[:, k]
-        stage = tracking(e) + R0 * u[0] ** 2 + R1 * u[1] ** 2
+        nxt = _error_step(E[k], u_sym[k], R_[:, k], R_[:, k + 1], A_[k], D_[k], dt)
+        if multiple:
+            gaps.append(e_sym[k + 1] - nxt)
+            E.append(e_sym[k + 1])
+        else:
+            E.append(nxt)
+    P = [E[k][:2] + R_[:, k] for k in range(N + 1)]  # predicted positions p_0..p_N
+
+    cost = 0
+    for k in range(N):
+        u = u_sym[k]
+        stage = tracking(E[k]) + R0 * u[0] ** 2 + R1 * u[1] ** 2
         if settings.stop_weight > 0:
             slow = ca.fmax(0.0, settings.stop_speed - u[0]) ** 2
             for cx, cy, rad in obstacles:
-                depth = _depth(pk, cx, cy, rad + band, sigma_p)
-                stage += settings.stop_weight * depth * slow
+                stage += settings.stop_weight * _depth(P[k], cx, cy, rad + band, sigma_p) * slow
         cost += c.gamma**k * stage
-        nxt = _error_step(e, u, R_[:, k], R_[:, k + 1], A_[k], D_[k], dt)
-        if lay.multiple_shooting:
-            e = x[lay.n_u + 3 * k : lay.n_u + 3 * k + 3]
-            add(e - nxt, [0.0] * 3, [0.0] * 3)
-        else:
-            e = nxt
-        Es.append(e)
-        pk = e[:2] + R_[:, k + 1]
-        if settings.face_weight > 0 and k == 0 and N > 1:
-            th = e[2] + A_[1]  # θ_1, the heading the robot will have after this step
-            face = 0
-            for cx, cy, rad in obstacles:
-                dist = ca.sqrt((pk[0] - cx) ** 2 + (pk[1] - cy) ** 2 + 1e-12)
-                inward = -(ca.cos(th) * (pk[0] - cx) + ca.sin(th) * (pk[1] - cy)) / dist
-                face += _depth(pk, cx, cy, rad + band, sigma_p) * ca.fmax(0.0, inward) ** 2
-            cost += c.gamma * settings.face_weight * face
-        for j, (cx, cy, rad) in enumerate(obstacles):
-            d2 = (pk[0] - cx) ** 2 + (pk[1] - cy) ** 2
-            add(d2 + S[j, k], [(rad + margins[k]) ** 2], [ca.inf])
-            if settings.hard_margin is not None and k == 0:
-                hard_rows[j] = add(d2, [0.0], [ca.inf])  # bound set per solve
-        x0, x1, y0, y1 = scenario.world.workspace
-        row = add(pk, [x0, y0], [x1, y1])  # shrunk per solve with wall_margin
-        wall_rows[k] = [row, row + 1]
-    lay.hard_rows, lay.wall_rows = hard_rows, wall_rows
-    eN = Es[-1]
+    if settings.face_weight > 0 and N > 1:
+        th = E[1][2] + A_[1]  # θ_1, the heading the robot will have after this step
+        pk, face = P[1], 0
+        for cx, cy, rad in obstacles:
+            dist = ca.sqrt((pk[0] - cx) ** 2 + (pk[1] - cy) ** 2 + 1e-12)
+            inward = -(ca.cos(th) * (pk[0] - cx) + ca.sin(th) * (pk[1] - cy)) / dist
+            face += _depth(pk, cx, cy, rad + band, sigma_p) * ca.fmax(0.0, inward) ** 2
+        cost += c.gamma * settings.face_weight * face
+    eN = E[-1]
     if settings.terminal == "quadratic":
-        w = settings.terminal_weight
-        cost += c.gamma**N * w * tracking(eN)
+        cost += c.gamma**N * settings.terminal_weight * tracking(eN)
     elif settings.terminal == "gpi":
         if value_fn is None:
             raise ValueError("terminal='gpi' needs a value function")
         cost += c.gamma**N * value_fn(ca.vertcat(t_term, eN))
-    if lay.n_obs:
-        cost += settings.slack_weight * ca.sum1(ca.vec(S)) + settings.slack_weight * ca.sumsqr(
-            ca.vec(S)
-        )
+    if n_obs:
+        s_all = ca.vertcat(*s_sym)
+        cost += settings.slack_weight * (ca.sum1(s_all) + ca.sumsqr(s_all))
 
+    # the path rows of p_k, k = 1..N: discs (soft), hard margin (k = 1), workspace
+    x0, x1, y0, y1 = scenario.world.workspace
+    hard = settings.hard_margin is not None
+
+    def path_rows(k):
+        pk, rows = P[k], []
+        for j, (cx, cy, rad) in enumerate(obstacles):
+            d2 = (pk[0] - cx) ** 2 + (pk[1] - cy) ** 2
+            rows.append(("disc", d2 + s_sym[k - 1][j], [(rad + margins[k - 1]) ** 2], [ca.inf]))
+            if hard and k == 1:
+                rows.append(("hard", d2, [0.0], [ca.inf]))  # bound set per solve
+        rows.append(("wall", pk, [x0, y0], [x1, y1]))  # shrunk per solve with wall_margin
+        return rows
+
+    # constraint rows in the layout's order: "stages" groups stage k's gap with p_k's rows;
+    # "blocks" (0.1.0) puts step k's gap before the rows of p_{k+1}
+    groups = []
+    for k in range(N + 1):
+        if stages:
+            groups += ([("gap", gaps[k], [0.0] * 3, [0.0] * 3)] if k < N else []) + (
+                path_rows(k) if k > 0 else []
+            )
+        elif k < N:
+            groups += ([("gap", gaps[k], [0.0] * 3, [0.0] * 3)] if multiple else []) + path_rows(
+                k + 1
+            )
+    g, lbg, ubg, kinds = [], [], [], []
+    for kind, expr, lo, hi in groups:
+        g.append(expr)
+        lbg += lo
+        ubg += hi
+        kinds += [kind] * len(lo)
+    kinds = np.array(kinds)
+    hard_rows = np.flatnonzero(kinds == "hard")
+    wall_rows = np.flatnonzero(kinds == "wall").reshape(N, 2)
+
+    # decision vector in the layout's order: (name, index, symbol) blocks
+    if stages:
+        blocks = [("e", 0, e_sym[0])]
+        for k in range(N):
+            blocks += [("u", k, u_sym[k])] + ([("s", k - 1, s_sym[k - 1])] if k > 0 else [])
+            blocks.append(("e", k + 1, e_sym[k + 1]))
+        blocks.append(("s", N - 1, s_sym[N - 1]))
+    else:
+        blocks = [("u", k, u) for k, u in enumerate(u_sym)]
+        blocks += [("e", k + 1, e) for k, e in enumerate(e_sym[1:])] if multiple else []
+        blocks += [("s", k, s) for k, s in enumerate(s_sym)]
+    x = ca.vertcat(*(b[2] for b in blocks))
+    where, offset = {}, 0
+    for name, k, sym in blocks:
+        where[name, k] = np.arange(offset, offset + sym.numel())
+        offset += sym.numel()
+
+    def idx(name, ks):
+        return np.stack([where[name, k] for k in ks]).astype(int)
+
+    lay = NLPLayout(
+        N=N,
+        n_obs=n_obs,
+        multiple_shooting=multiple,
+        order=settings.layout,
+        n_x=int(x.numel()),
+        u_idx=idx("u", range(N)),
+        e_idx=idx("e", range(1, N + 1)) if multiple else None,
+        s_idx=idx("s", range(N)),
+        e0_idx=where["e", 0] if stages else None,
+        hard_rows=hard_rows,
+        wall_rows=wall_rows,
+        equality=kinds == "gap",
+    )
     nlp = {"x": x, "p": p, "f": cost, "g": ca.vertcat(*g)}
-    solver = ca.nlpsol("cec", settings.solver, nlp, solver_options(settings))
+    solver = ca.nlpsol("cec", settings.solver, nlp, solver_options(settings, lay))
     rb = scenario.robot
-    lbx = np.concatenate(
-        [np.tile([rb.v_min, rb.w_min], N), np.full(lay.n_e, -np.inf), np.zeros(lay.n_s)]
-    )
-    ubx = np.concatenate(
-        [np.tile([rb.v_max, rb.w_max], N), np.full(lay.n_e, np.inf), np.full(lay.n_s, np.inf)]
-    )
-    return (
-        solver,
-        lay,
-        {
-            "lbx": lbx,
-            "ubx": ubx,
-            "lbg": np.array(lbg, dtype=float),
-            "ubg": np.array(ubg, dtype=float),
-        },
-    )
+    lbx, ubx = np.full(lay.n_x, -np.inf), np.full(lay.n_x, np.inf)
+    lbx[lay.u_idx], ubx[lay.u_idx] = [rb.v_min, rb.w_min], [rb.v_max, rb.w_max]
+    lbx[lay.s_idx] = 0.0
+    bounds = {"lbx": lbx, "ubx": ubx, "lbg": np.array(lbg, float), "ubg": np.array(ubg, float)}
+    return solver, lay, bounds
 
 
 def stage_bounds(
@@ -355,8 +421,12 @@ def stage_bounds(
     return lbg, ubg
 
 
-def solver_options(settings: CECSettings) -> dict:
-    """Silent options per solver; IPOPT warm-starts from the previous primal-dual point."""
+def solver_options(settings: CECSettings, layout: NLPLayout | None = None) -> dict:
+    """Silent options per solver; IPOPT and fatrop warm-start from the previous primal-dual point.
+
+    fatrop gets ``structure_detection: "auto"`` with the layout's equality flags: CasADi reads the
+    stages off the Jacobian's sparsity (the ``stages`` layout, :class:`NLPLayout`).
+    """
     common = {"print_time": False, "error_on_fail": False}
     if settings.solver == "ipopt":
         return {
@@ -372,6 +442,19 @@ def solver_options(settings: CECSettings) -> dict:
                 "warm_start_bound_push": 1e-6,
                 "warm_start_mult_bound_push": 1e-6,
                 "linear_solver": "mumps",
+            },
+        }
+    if settings.solver == "fatrop":
+        if layout is None or layout.order != "stages":
+            raise ValueError("fatrop needs the stages layout")
+        return {
+            **common,
+            "structure_detection": "auto",
+            "equality": [bool(b) for b in layout.equality],
+            "fatrop": {
+                "print_level": 0,
+                "max_iter": settings.max_iter,
+                "tol": 1e-6,
             },
         }
     if settings.solver == "sqpmethod":

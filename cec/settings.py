@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 from gpijax.errors import GpijaxError
 
-SOLVERS = ("ipopt", "sqpmethod")  # fatrop needs an interleaved stage layout: not yet
+SOLVERS = ("ipopt", "fatrop", "sqpmethod")
+LAYOUTS = ("stages", "blocks")
 TERMINALS = ("none", "quadratic", "gpi")
 
 
@@ -23,7 +24,8 @@ class CECSettings:
 
     Attributes:
         horizon: N, steps predicted.
-        solver: ``ipopt`` (default) or ``sqpmethod`` (with ``qrqp``).
+        solver: ``ipopt`` (default), ``fatrop`` (structure-exploiting interior point, ``stages``
+            layout) or ``sqpmethod`` (with ``qrqp``).
         terminal: ``none`` (the seed's), ``quadratic`` (``terminal_weight`` × the stage's state
             weights) or ``gpi`` (a solved GPI value function, from a policy file).
         margin: ``m_0`` (m), the soft safety margin added to each obstacle radius before the
@@ -51,7 +53,9 @@ class CECSettings:
             best of the three plans (breaks the deadlock behind a disc centred on the path).
         detour_hysteresis: a detour plan replaces the warm-started one only if its cost is lower
             by this fraction (no chattering between two near-equal sides).
-        shooting: ``multiple`` (errors are decision variables) or ``single``.
+        shooting: ``multiple`` (errors are decision variables) or ``single`` (``blocks`` layout only).
+        layout: order of the decision vector and constraints (:class:`cec.nlp.NLPLayout`):
+            ``stages`` (stage by stage, as fatrop needs) or ``blocks`` (the 0.1.0 order).
         max_iter: solver iteration limit per step.
         warm_start: start each solve from the previous solution shifted by one step.
     """
@@ -73,6 +77,7 @@ class CECSettings:
     detour_hysteresis: float = 0.01
     norm_eps: float = 0.1
     shooting: str = "multiple"
+    layout: str = "stages"
     max_iter: int = 100
     warm_start: bool = True
 
@@ -126,5 +131,17 @@ class CECSettings:
                 raise GpijaxError(f"{flag} must be {kind} finite number, got {value}")
         if self.shooting not in ("multiple", "single"):
             raise GpijaxError(f"shooting must be 'multiple' or 'single', got {self.shooting!r}")
+        if self.layout not in LAYOUTS:
+            raise GpijaxError(
+                f"layout: unknown layout {self.layout!r} (choose from {', '.join(LAYOUTS)})"
+            )
+        if self.layout == "stages" and self.shooting != "multiple":
+            raise GpijaxError(
+                "layout 'stages' needs shooting='multiple' (the errors are its states)"
+            )
+        if self.solver == "fatrop" and self.layout != "stages":
+            raise GpijaxError(
+                "--solver fatrop needs layout='stages' (fatrop reads the stages off it)"
+            )
         if self.max_iter < 1:
             raise GpijaxError(f"max_iter must be at least 1, got {self.max_iter}")

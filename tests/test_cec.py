@@ -190,8 +190,9 @@ def test_stopped_in_margin_counts_a_hand_made_case(scenario, monkeypatch):
     speed = {"v": 0.0}
 
     def fake_solve(k, state, x0=None):
-        x = np.zeros(lay.n_x)
-        x[0] = speed["v"]
+        u = np.zeros((lay.N, 2))
+        u[0, 0] = speed["v"]
+        x = lay.pack(u)
         sol = {"lam_x": np.zeros(lay.n_x), "lam_g": np.zeros(len(ctrl.bounds["lbg"]))}
         return x, {"sol": sol, "success": True, "iter_count": 1}
 
@@ -217,8 +218,7 @@ def test_failed_solve_does_not_replay_a_plan_into_a_disc(scenario, monkeypatch):
     ctrl = CECController(scenario, CECSettings())
     cx, cy, r = scenario.world.obstacles[1]
     state = np.array([cx, cy - r - 0.1, np.pi / 2])  # inside the margin, facing the disc
-    ctrl._x = np.zeros(ctrl.layout.n_x)
-    ctrl._x[: ctrl.layout.n_u] = np.tile([1.0, 0.3], ctrl.settings.horizon)  # full speed ahead
+    ctrl._x = ctrl.layout.pack(np.tile([1.0, 0.3], (ctrl.settings.horizon, 1)))  # full speed
     monkeypatch.setattr(
         ctrl, "solve", lambda k, s, x0=None: (np.zeros(ctrl.layout.n_x), {"success": False})
     )
@@ -262,8 +262,7 @@ def test_nlp_stage_cost_is_the_models_tracking_cost(terminal):
         e0 = np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(-3, 3)])
         e1 = np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(-3, 3)])
         u = np.array([rng.uniform(0.2, 1.0), rng.uniform(-1, 1)])
-        x = np.zeros(lay.n_x)
-        x[:2], x[lay.n_u : lay.n_u + 3] = u, e1
+        x = lay.pack(u[None], e1[None], None, e0)
         k = 10  # reference far from both discs: no stop cost
         val = float(f(x=x, p=ctrl.parameters(k, e0))["f"])
         want = c.tracking_cost(*e0, eps=0.02) + c.R[0] * u[0] ** 2 + c.R[1] * u[1] ** 2
@@ -272,8 +271,8 @@ def test_nlp_stage_cost_is_the_models_tracking_cost(terminal):
         assert val == pytest.approx(want, rel=1e-9, abs=1e-9)
     # a CEC-only norm weight replaces q_n
     ctrl0 = CECController(s, CECSettings(horizon=1, norm_weight=0.0))
-    x = np.zeros(ctrl0.layout.n_x)
     e0 = np.array([0.3, -0.2, 0.5])
+    x = ctrl0.layout.pack(np.zeros((1, 2)), np.zeros((1, 3)), None, e0)
     val = float(ctrl0.solver.get_function("nlp_f")(x=x, p=ctrl0.parameters(10, e0))["f"])
     want = (
         c.Q[0] * 0.09 + c.Q[1] * 0.04 + c.q * (1 - np.cos(0.5)) ** 2 + 2 * c.qh * (1 - np.cos(0.5))
@@ -341,3 +340,69 @@ def test_detour_guess_goes_round_the_disc_on_the_chosen_side():
 def test_non_finite_settings_are_refused(field, value):
     with pytest.raises(GpijaxError, match=field):
         CECSettings(**{field: value})
+
+
+def _fixed_instances(s):
+    """Two fixed NLP instances: the start, and next to disc 1 with the reference crossing it
+    (active disc rows and slacks)."""
+    cx, cy, r = s.world.obstacles[1]
+    ref = s.reference_table()
+    k = int(np.argmin(np.hypot(ref[:, 0] - cx, ref[:, 1] - cy))) - 6  # disc 6 steps ahead
+    near = np.array([*ref[k, :2], ref[k, 2] + 0.3])
+    return [(0, np.array(s.episode.start)), (k, near)]
+
+
+def _solve_fixed(s, settings, k, state):
+    ctrl = CECController(s, settings)
+    x, stats = ctrl.solve(k, state)
+    assert stats["success"], (settings, stats.get("return_status"))
+    u, e, _ = ctrl.layout.split(x)
+    return float(stats["sol"]["f"]), u, e
+
+
+def test_stage_layout_solves_the_same_problem_as_the_block_layout():
+    """The stage-by-stage order (e_0 a variable fixed by its bounds) and the 0.1.0 block order
+    (e_0 a parameter) are the same NLP: IPOPT reaches the same optimum on fixed instances."""
+    s = Scenario()
+    for k, state in _fixed_instances(s):
+        f_b, u_b, e_b = _solve_fixed(s, CECSettings(layout="blocks", detour=False), k, state)
+        f_s, u_s, e_s = _solve_fixed(s, CECSettings(layout="stages", detour=False), k, state)
+        assert f_s == pytest.approx(f_b, rel=1e-7)
+        np.testing.assert_allclose(u_s, u_b, atol=1e-5)
+        np.testing.assert_allclose(e_s, e_b, atol=1e-5)
+
+
+def test_fatrop_and_ipopt_agree_on_the_stage_layout():
+    """fatrop's structure detection accepts the stage layout, and its optimum is IPOPT's (both at
+    tol 1e-6: objective to 1e-5 relative, plan to 1e-3)."""
+    s = Scenario()
+    for k, state in _fixed_instances(s):
+        f_i, u_i, e_i = _solve_fixed(s, CECSettings(solver="ipopt"), k, state)
+        f_f, u_f, e_f = _solve_fixed(s, CECSettings(solver="fatrop"), k, state)
+        assert f_f == pytest.approx(f_i, rel=1e-5)
+        np.testing.assert_allclose(u_f, u_i, atol=1e-3)
+        np.testing.assert_allclose(e_f, e_i, atol=1e-3)
+
+
+def test_layout_pack_and_split_are_inverse():
+    s = Scenario()
+    rng = np.random.default_rng(3)
+    for layout in ("stages", "blocks"):
+        lay = CECController(s, CECSettings(horizon=4, layout=layout)).layout
+        u, e, sl = rng.normal(size=(4, 2)), rng.normal(size=(4, 3)), rng.normal(size=(4, 2))
+        x = lay.pack(u, e, sl, np.ones(3))
+        got = lay.split(x)
+        for a, b in zip(got, (u, e, sl), strict=True):
+            np.testing.assert_array_equal(a, b)
+        idx = np.concatenate([lay.u_idx.ravel(), lay.e_idx.ravel(), lay.s_idx.ravel()])
+        if lay.e0_idx is not None:
+            idx = np.concatenate([idx, lay.e0_idx])
+        assert sorted(idx) == list(range(lay.n_x))  # every variable in exactly one block
+
+
+def test_layout_and_solver_combinations_are_checked():
+    with pytest.raises(GpijaxError, match="fatrop"):
+        CECSettings(solver="fatrop", layout="blocks")
+    with pytest.raises(GpijaxError, match="shooting"):
+        CECSettings(shooting="single")
+    CECSettings(shooting="single", layout="blocks")
