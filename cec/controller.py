@@ -24,9 +24,11 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from gpijax.dynamics import error_step, tracking_error, wrap_angle
+from gpijax.dynamics import error_displacement, tracking_error, wrap_angle
 from gpijax.scenario import Scenario
 
 from .nlp import (
@@ -58,6 +60,7 @@ class CECController:
                 raise GpijaxError("--terminal gpi needs --policy F.h5 (a solved GPI policy file)")
             table = load_policy(policy_file, scenario=scenario)
             value_fn = terminal_interpolant(table.value, table.grid)
+        self._value_fn, self._rescue = value_fn, None
         self.solver, self.layout, self.bounds = build_nlp(scenario, settings, value_fn)
         #: outer margins m_1..m_N of the prediction steps (m)
         self.margins = margin_sequence(settings, position_noise_std(scenario))
@@ -67,6 +70,7 @@ class CECController:
 
     def reset(self) -> None:
         self.failures = 0
+        self.rescues = 0
         self.stopped_in_margin = 0
         self.steps = 0
         self.iterations: list[int] = []
@@ -87,20 +91,45 @@ class CECController:
     def _initial_guess(self, k: int, e0: np.ndarray) -> np.ndarray:
         lay = self.layout
         if self._x is not None and self.settings.warm_start:
-            u, e, s = lay.split(self._x)
+            u, e, _ = lay.split(self._x)
             u = np.vstack([u[1:], u[-1:]])
             if e is not None:
-                # shift the errors and propagate the last one with the repeated control
-                ks = (k + self.settings.horizon - 1) % self.T
-                last = error_step(
-                    e[-1], u[-1], self.ref[ks], self.ref[ks + 1], self.scenario.robot.dt
-                )
+                # shift the errors and propagate the last one with the repeated control (the
+                # NLP's own unwrapped prediction, so the last dynamics gap is zero)
+                last = self.predict(k + self.settings.horizon - 1, e[-1], u[-1:])[-1]
                 e = np.vstack([e[1:], last[None]])
-            return lay.pack(u, e, np.vstack([s[1:], s[-1:]]), e0)
-        # cold start: hold still, errors constant
+                return lay.pack(u, e, self.feasible_slacks(k, e), e0)
+            return lay.pack(u, None, self.feasible_slacks(k, self.predict(k, e0, u)), e0)
+        # cold start: half speed, errors held (measured: fewer iterations than their prediction)
         N = self.settings.horizon
         u = np.tile([0.5 * (self.scenario.robot.v_min + self.scenario.robot.v_max), 0.0], (N, 1))
-        return lay.pack(u, np.tile(e0, (N, 1)), None, e0)
+        e = np.tile(e0, (N, 1))
+        return lay.pack(u, e, self.feasible_slacks(k, e), e0)
+
+    def predict(self, k: int, e0: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The NLP's noise-free prediction ``e_1..e_n`` from ``e_0`` at step ``k`` under controls
+        ``u`` ``(n, 2)``: the error dynamics with the reference heading's wrapped increments and
+        the error angle not wrapped, as in :func:`cec.nlp.build_nlp` (a guess built from it has
+        zero dynamics gaps)."""
+        dt, out, e = self.scenario.robot.dt, [], np.asarray(e0, dtype=float)
+        for i, ui in enumerate(np.asarray(u, dtype=float)):
+            r0, r1 = self.ref[(k + i) % self.T], self.ref[(k + i + 1) % self.T]
+            r1 = (r1[0], r1[1], r0[2] + wrap_angle(r1[2] - r0[2]))
+            d = error_displacement(e[2], ui[0], ui[1], r0, r1, dt)
+            e = e + np.array(d)
+            out.append(e)
+        return np.array(out).reshape(-1, 3)
+
+    def feasible_slacks(self, k: int, e: np.ndarray) -> np.ndarray:
+        """Slacks ``(N, n_obs)`` that make the soft disc rows of the predicted errors ``e_1..e_N``
+        hold: ``max(0, (r_j + m_i)² − ‖p_i − c_j‖²)``, so an initial guess starts feasible there."""
+        N = self.settings.horizon
+        p = e[:, :2] + self.ref[(k + np.arange(1, N + 1)) % self.T, :2]
+        out = np.zeros((N, len(self.scenario.world.obstacles)))
+        for j, (cx, cy, rad) in enumerate(self.scenario.world.obstacles):
+            d2 = (p[:, 0] - cx) ** 2 + (p[:, 1] - cy) ** 2
+            out[:, j] = np.maximum(0.0, (rad + self.margins) ** 2 - d2)
+        return out
 
     def crossed_discs(self, k: int) -> list[int]:
         """Discs whose margin ``r_j + m_i`` the reference ``r_{k+i}`` enters for some i = 1..N."""
@@ -154,26 +183,28 @@ class CECController:
                 if np.hypot(*d) < big:
                     a = float(np.clip(d @ t, -big, big))
                     pts[i] = c + a * t + side * np.sqrt(big**2 - a**2) * nu
-        P = np.vstack([s[:2], pts])
-        seg = np.diff(P, axis=0)
-        v = np.clip(np.hypot(seg[:, 0], seg[:, 1]) / dt, rb.v_min, rb.v_max)
-        th = np.concatenate([[s[2]], np.arctan2(seg[1:, 1], seg[1:, 0])])
-        th = np.concatenate([th, th[-1:]])  # θ_0..θ_N
-        w = np.clip(wrap_angle(np.diff(th)) / dt, rb.w_min, rb.w_max)[:N]
-        u = np.stack([v, w], axis=1)
-        e = None
-        if self.layout.multiple_shooting:
-            e2, prev = [], float(wrap_angle(s[2] - ref[0, 2]))
-            for i in range(1, N + 1):
-                prev = prev + float(wrap_angle(th[i] - ref[i, 2] - prev))
-                e2.append(prev)
-            e = np.column_stack([pts - ref[1:, :2], e2])
-        return self.layout.pack(u, e, None, tracking_error(s, ref[0]))
+        # track the points with the unicycle: speed along the heading, turn towards the next
+        # point; the errors are the NLP's own prediction of these controls (zero gaps)
+        e0 = tracking_error(s, ref[0])
+        e, u = e0.copy(), np.zeros((N, 2))
+        for i in range(N):
+            p, th = e[:2] + ref[i, :2], e[2] + ref[i, 2]
+            d = pts[i] - p
+            u[i, 0] = np.clip(d @ [np.cos(th), np.sin(th)] / dt, rb.v_min, rb.v_max)
+            nxt = p + dt * u[i, 0] * np.array([np.cos(th), np.sin(th)])
+            aim = pts[i + 1] - nxt if i + 1 < N else d
+            turn = wrap_angle(np.arctan2(aim[1], aim[0]) - th)
+            u[i, 1] = np.clip(turn / dt, rb.w_min, rb.w_max)
+            e = self.predict(k + i, e, u[i : i + 1])[0]
+        E = self.predict(k, e0, u) if self.layout.multiple_shooting else None
+        slacks = self.feasible_slacks(k, E if E is not None else self.predict(k, e0, u))
+        return self.layout.pack(u, E, slacks, e0)
 
-    def solve(self, k: int, state, x0=None) -> tuple[np.ndarray, dict]:
+    def solve(self, k: int, state, x0=None, rescue: bool = False) -> tuple[np.ndarray, dict]:
         """Solve the NLP of step ``k`` at ``state``: returns ``(decision vector, stats)``.
 
         ``x0``: an initial guess (then no multipliers are passed); default: the warm start.
+        ``rescue``: solve with the rescue solver (IPOPT on the same NLP, built on first use).
         """
         key = (k, tuple(np.asarray(state, dtype=float)))
         if self._step_key != key:  # the detour solves of a step share its parameters and bounds
@@ -195,16 +226,20 @@ class CECController:
             lbg=lbg,
             ubg=ubg,
         )
-        if (
-            warm
-            and self._lam_x is not None
-            and self.settings.warm_start
-            and self.settings.solver in ("ipopt", "fatrop")
-        ):
+        solver = self.rescue_solver() if rescue else self.solver
+        name = "ipopt" if rescue else self.settings.solver
+        if warm and self._lam_x is not None and self.settings.warm_start and name != "sqpmethod":
             args["lam_x0"], args["lam_g0"] = self._lam_x, self._lam_g
-        sol = self.solver(**args)
-        stats = self.solver.stats()
+        sol = solver(**args)
+        stats = solver.stats()
         return np.asarray(sol["x"]).ravel(), {"sol": sol, **stats}
+
+    def rescue_solver(self):
+        """IPOPT on this controller's NLP (same layout and bounds), built on first use."""
+        if self._rescue is None:
+            rescue = dataclasses.replace(self.settings, solver="ipopt")
+            self._rescue = build_nlp(self.scenario, rescue, self._value_fn)[0]
+        return self._rescue
 
     # ------------------------------------------------------------------ protocol
     def control(self, k: int, state) -> tuple[float, float]:
@@ -215,7 +250,10 @@ class CECController:
         if crossed:
             best = self._objective(x, stats)
             taken = self.plan_side(k, x, crossed) if np.isfinite(best) else 0.0
-            for side in [sd for sd in (1.0, -1.0) if sd != taken]:
+            sides = [sd for sd in (1.0, -1.0) if sd != taken]
+            if taken and not self.settings.detour_recheck:
+                sides = []  # the plan passes every disc on one side: keep it
+            for side in sides:
                 xs, st = self.solve(k, state, x0=self.detour_guess(k, state, side))
                 if "iter_count" in st:  # -1 stays "unknown" only if no solve reported a count
                     iters = max(iters, 0) + int(st["iter_count"])
@@ -224,6 +262,11 @@ class CECController:
                     not np.isfinite(best) or f < best - self.settings.detour_hysteresis * abs(best)
                 ):
                     x, stats, best = xs, st, f
+        if not self._ok(x, stats) and self.settings.rescue and self.settings.solver != "ipopt":
+            self.rescues += 1  # the step's solves failed: IPOPT from the warm start
+            x, stats = self.solve(k, state, rescue=True)
+            if "iter_count" in stats:
+                iters = max(iters, 0) + int(stats["iter_count"])
         self.last_stats = stats
         self.iterations.append(iters)
         if self._ok(x, stats):
@@ -288,6 +331,7 @@ class CECController:
         it = [i for i in self.iterations if i >= 0]
         return {
             "solver_failures": int(self.failures),
+            "solver_rescues": int(self.rescues),
             "stopped_in_margin": int(self.stopped_in_margin),
             "solver_iter_mean": float(np.mean(it)) if it else 0.0,
         }

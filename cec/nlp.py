@@ -100,6 +100,7 @@ import numpy as np
 from gpijax.dynamics import error_displacement
 from gpijax.scenario import Scenario
 
+from .codegen import codegen_enabled, compiled_nlpsol
 from .settings import CECSettings
 
 
@@ -122,7 +123,8 @@ class NLPLayout:
     ``blocks``). ``hard_rows`` ``(n_obs,)`` and ``wall_rows`` ``(N, 2)`` are the constraint rows whose
     bounds depend on the current position (the hard inner margin of step 1, the workspace ``p_x, p_y``
     of steps 1..N); ``hard_rows`` is empty without a hard margin. ``equality`` flags the rows that are
-    equalities (the dynamics gaps), as fatrop's structure detection wants them.
+    equalities (the dynamics gaps), as fatrop's structure detection wants them. ``compiled``: the
+    solver runs on compiled C functions (:mod:`cec.codegen`).
     """
 
     N: int
@@ -137,6 +139,7 @@ class NLPLayout:
     hard_rows: np.ndarray | None = None
     wall_rows: np.ndarray | None = None
     equality: np.ndarray | None = None
+    compiled: bool = False
 
     @property
     def n_u(self) -> int:
@@ -384,7 +387,11 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
         equality=kinds == "gap",
     )
     nlp = {"x": x, "p": p, "f": cost, "g": ca.vertcat(*g)}
-    solver = ca.nlpsol("cec", settings.solver, nlp, solver_options(settings, lay))
+    opts = solver_options(settings, lay)
+    if codegen_enabled(settings.codegen):
+        solver, lay.compiled = compiled_nlpsol("cec", settings.solver, nlp, opts)
+    else:
+        solver = ca.nlpsol("cec", settings.solver, nlp, opts)
     rb = scenario.robot
     lbx, ubx = np.full(lay.n_x, -np.inf), np.full(lay.n_x, np.inf)
     lbx[lay.u_idx], ubx[lay.u_idx] = [rb.v_min, rb.w_min], [rb.v_max, rb.w_max]

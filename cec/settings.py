@@ -51,12 +51,20 @@ class CECSettings:
         detour: when the reference enters a disc's margin within the horizon, also solve from
             two initial guesses that pass the disc(s) on the left and on the right, and apply the
             best of the three plans (breaks the deadlock behind a disc centred on the path).
+        detour_recheck: also solve from the other side's guess when the warm-started plan already
+            passes every crossed disc clearly on one side (False: detour solves only while the plan
+            has not chosen a side, or its solve failed).
         detour_hysteresis: a detour plan replaces the warm-started one only if its cost is lower
             by this fraction (no chattering between two near-equal sides).
         shooting: ``multiple`` (errors are decision variables) or ``single`` (``blocks`` layout only).
         layout: order of the decision vector and constraints (:class:`cec.nlp.NLPLayout`):
             ``stages`` (stage by stage, as fatrop needs) or ``blocks`` (the 0.1.0 order).
+        codegen: run the solver on the NLP's functions compiled to C (:mod:`cec.codegen`, cached on
+            disk; same answers, faster); ``None`` (default): on unless ``$GPIJAX_CEC_CODEGEN=0``
+            or no C compiler is found.
         max_iter: solver iteration limit per step.
+        rescue: when every solve of a step fails (fatrop or sqpmethod), solve once more with IPOPT
+            from the warm start before falling back to the old plan (counted: ``solver_rescues``).
         warm_start: start each solve from the previous solution shifted by one step.
     """
 
@@ -75,10 +83,13 @@ class CECSettings:
     norm_weight: float | None = None
     detour: bool = True
     detour_hysteresis: float = 0.01
+    detour_recheck: bool = True
     norm_eps: float = 0.1
     shooting: str = "multiple"
     layout: str = "stages"
+    codegen: bool | None = None
     max_iter: int = 100
+    rescue: bool = True
     warm_start: bool = True
 
     @classmethod

@@ -302,7 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--horizon", type=_integer(1, MAX_HORIZON), default=None, help="CEC: horizon N"
     )
     sim.add_argument(
-        "--solver", default=None, help="CEC: NLP solver (ipopt, sqpmethod; default: CECSettings')"
+        "--solver", default=None, help="CEC: NLP solver (ipopt, fatrop, sqpmethod; default: CECSettings')"
     )
     sim.add_argument("--quiet", action="store_true", help="GPI: no solve progress on a cache miss")
     sim.add_argument(

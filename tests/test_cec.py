@@ -311,14 +311,22 @@ def test_detour_guess_goes_round_the_disc_on_the_chosen_side():
     ctrl = CECController(s, CECSettings())
     k = 6
     assert ctrl.crossed_discs(k) == [0]
+    start = np.array(s.episode.start)
+    e0 = tracking_error(start, ctrl.ref[k])
     for side in (1.0, -1.0):
-        x = ctrl.detour_guess(k, np.array(s.episode.start), side)
-        _, E, _ = ctrl.layout.split(x)
+        x = ctrl.detour_guess(k, start, side)
+        U, E, S = ctrl.layout.split(x)
         ref = ctrl.ref[(k + np.arange(1, ctrl.settings.horizon + 1)) % ctrl.T]
         p = E[:, :2] + ref[:, :2]
         near = np.abs(p[:, 0]) < 0.25
-        assert near.any() and np.all(side * p[near, 1] > 0.25 + ctrl.margins[0] - 1e-9)
-        assert np.all(np.hypot(p[:, 0], p[:, 1]) >= 0.25 + ctrl.margins - 1e-9)
+        # beside the disc on the chosen side, about the first margin out (the unicycle's
+        # tracking of the detour points is not exact: within 2 cm)
+        assert near.any() and np.all(side * p[near, 1] > 0.25 + ctrl.margins[0] - 0.02)
+        # a consistent guess: the errors are the prediction of its controls (zero dynamics
+        # gaps) and its slacks make every disc row hold
+        np.testing.assert_allclose(E, ctrl.predict(k, e0, U), atol=1e-12)
+        d2 = p[:, 0] ** 2 + p[:, 1] ** 2
+        assert np.all(d2 + S[:, 0] >= (0.25 + ctrl.margins) ** 2 - 1e-12)
 
 
 @pytest.mark.parametrize(
