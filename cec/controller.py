@@ -79,6 +79,7 @@ class CECController:
         self._lam_g = None
         self.last_stats: dict = {}
         self._step_key, self._step_data = None, None
+        self._side_plans: dict[float, tuple[int, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ helpers
     def parameters(self, k: int, e0: np.ndarray) -> np.ndarray:
@@ -89,21 +90,26 @@ class CECController:
         return np.concatenate([e0, r[:, :2].ravel(), r[:-1, 2], dalpha, [float((k + N) % T)]])
 
     def _initial_guess(self, k: int, e0: np.ndarray) -> np.ndarray:
-        lay = self.layout
         if self._x is not None and self.settings.warm_start:
-            u, e, _ = lay.split(self._x)
-            u = np.vstack([u[1:], u[-1:]])
-            if e is not None:
-                # shift the errors and propagate the last one with the repeated control (the
-                # NLP's own unwrapped prediction, so the last dynamics gap is zero)
-                last = self.predict(k + self.settings.horizon - 1, e[-1], u[-1:])[-1]
-                e = np.vstack([e[1:], last[None]])
-                return lay.pack(u, e, self.feasible_slacks(k, e), e0)
-            return lay.pack(u, None, self.feasible_slacks(k, self.predict(k, e0, u)), e0)
+            return self.shifted(k, e0, self._x)
         # cold start: half speed, errors held (measured: fewer iterations than their prediction)
         N = self.settings.horizon
         u = np.tile([0.5 * (self.scenario.robot.v_min + self.scenario.robot.v_max), 0.0], (N, 1))
         e = np.tile(e0, (N, 1))
+        return self.layout.pack(u, e, self.feasible_slacks(k, e), e0)
+
+    def shifted(self, k: int, e0: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Plan ``x`` of step ``k - 1`` shifted by one step as a guess for step ``k``: the last
+        control repeated, its error predicted, slacks made feasible."""
+        lay = self.layout
+        u, e, _ = lay.split(x)
+        u = np.vstack([u[1:], u[-1:]])
+        if e is None:
+            return lay.pack(u, None, self.feasible_slacks(k, self.predict(k, e0, u)), e0)
+        # shift the errors and propagate the last one with the repeated control (the NLP's own
+        # unwrapped prediction, so the last dynamics gap is zero)
+        last = self.predict(k + self.settings.horizon - 1, e[-1], u[-1:])[-1]
+        e = np.vstack([e[1:], last[None]])
         return lay.pack(u, e, self.feasible_slacks(k, e), e0)
 
     def predict(self, k: int, e0: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -119,6 +125,24 @@ class CECController:
             e = e + np.array(d)
             out.append(e)
         return np.array(out).reshape(-1, 3)
+
+    def _side_guess(self, k: int, state, side: float) -> np.ndarray:
+        """The detour guess of ``side``: last step's detour plan of that side shifted, when there
+        is one (a run of detour steps), else :meth:`detour_guess`."""
+        prev = self._side_plans.get(side)
+        if prev is not None and prev[0] == k - 1 and self.settings.warm_start:
+            e0 = tracking_error(np.asarray(state, dtype=float), self.ref[k % self.T])
+            return self.shifted(k, e0, prev[1])
+        return self.detour_guess(k, state, side)
+
+    def stop_guess(self, k: int, state) -> np.ndarray:
+        """The plan that brakes to ``v_min`` and stops turning, with its predicted errors and
+        feasible slacks: with ``v_min = 0`` it satisfies every hard row (the hard margin and the
+        relaxed workspace hold at the current position), so a solve from it starts feasible."""
+        e0 = tracking_error(np.asarray(state, dtype=float), self.ref[k % self.T])
+        u = np.tile([self.scenario.robot.v_min, 0.0], (self.settings.horizon, 1))
+        e = self.predict(k, e0, u)
+        return self.layout.pack(u, e, self.feasible_slacks(k, e), e0)
 
     def feasible_slacks(self, k: int, e: np.ndarray) -> np.ndarray:
         """Slacks ``(N, n_obs)`` that make the soft disc rows of the predicted errors ``e_1..e_N``
@@ -254,7 +278,9 @@ class CECController:
             if taken and not self.settings.detour_recheck:
                 sides = []  # the plan passes every disc on one side: keep it
             for side in sides:
-                xs, st = self.solve(k, state, x0=self.detour_guess(k, state, side))
+                xs, st = self.solve(k, state, x0=self._side_guess(k, state, side))
+                if self._ok(xs, st):
+                    self._side_plans[side] = (k, xs)
                 if "iter_count" in st:  # -1 stays "unknown" only if no solve reported a count
                     iters = max(iters, 0) + int(st["iter_count"])
                 f = self._objective(xs, st)
@@ -263,8 +289,8 @@ class CECController:
                 ):
                     x, stats, best = xs, st, f
         if not self._ok(x, stats) and self.settings.rescue and self.settings.solver != "ipopt":
-            self.rescues += 1  # the step's solves failed: IPOPT from the warm start
-            x, stats = self.solve(k, state, rescue=True)
+            self.rescues += 1  # the step's solves failed: IPOPT from the stopping plan
+            x, stats = self.solve(k, state, x0=self.stop_guess(k, state), rescue=True)
             if "iter_count" in stats:
                 iters = max(iters, 0) + int(stats["iter_count"])
         self.last_stats = stats

@@ -64,7 +64,8 @@ class CECSettings:
             or no C compiler is found.
         max_iter: solver iteration limit per step.
         rescue: when every solve of a step fails (fatrop or sqpmethod), solve once more with IPOPT
-            from the warm start before falling back to the old plan (counted: ``solver_rescues``).
+            from the stopping plan (:meth:`cec.CECController.stop_guess`, feasible where
+            ``v_min = 0``) before falling back to the old plan (counted: ``solver_rescues``).
         warm_start: start each solve from the previous solution shifted by one step.
     """
 

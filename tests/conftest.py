@@ -29,6 +29,9 @@ def tiny_scenario():
 
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+# the CEC's NLP interpreted unless a test asks for the compiled path (tests/test_codegen.py):
+# each distinct NLP compiles for seconds, and the answers are the same
+os.environ.setdefault("GPIJAX_CEC_CODEGEN", "0")
 
 
 def _copy_and_edit(src, dst, edit):
