@@ -1,6 +1,15 @@
-"""CEC benchmarks: per-step solve time by horizon and solver; tracking over 20 seeds.
+"""CEC benchmarks: per-step solve time by solver and horizon; tracking of the variants.
 
     python -m benchmarks.bench_cec [--quick] [--only timing,tracking]
+
+- ``timing``: default scenario, seeds 100..102 (quick: 100), every step timed by the simulator:
+  median, p95, p99 and max per step, the share of steps that also solve detour plans and the
+  median of the one-solve steps, iterations, solver failures and IPOPT rescues; fatrop also
+  without compiled NLP functions (``codegen=False``) and at IPOPT's old settings' solver.
+- ``tracking``: default scenario, seeds 100..199 (quick: 100..104): the default, the other
+  solvers, plain horizons N = 3, 5, 10, 20 against the hybrid (GPI terminal value, N = 3, 5),
+  the 0.1.0 table terminal and the 0.1.0 margin scheme; with the deterministic floor and the
+  ratio to it.
 
 Prints a table per section and writes ``benchmarks/results/cec_<section>.json``.
 """
@@ -14,115 +23,166 @@ from benchmarks.common import section_main, table, tracking_fields
 SECTIONS = ("timing", "tracking")
 
 
-def _run(scenario, settings, seeds, policy_file=None) -> dict:
-    from cec import CECController
-    from gpijax.simulation import run_seeds, simulate
+class _Counted:
+    """A CEC controller that also records how many NLP solves each step took."""
 
-    ctrl = CECController(scenario, settings, policy_file=policy_file)
+    def __init__(self, ctrl):
+        self.ctrl, self.name, self.solves = ctrl, ctrl.name, []
+        self._n = 0
+        solve = ctrl.solve
+
+        def counted(*args, **kw):
+            self._n += 1
+            return solve(*args, **kw)
+
+        ctrl.solve = counted
+
+    def reset(self):
+        self.ctrl.reset()
+
+    def control(self, k, state):
+        self._n = 0
+        out = self.ctrl.control(k, state)
+        self.solves.append(self._n)
+        return out
+
+    def episode_stats(self):
+        return self.ctrl.episode_stats()
+
+
+def _timing_row(label: str, scenario, settings, seeds) -> dict:
+    from cec import CECController
+    from gpijax.simulation import simulate
+
+    ctrl = CECController(scenario, settings)
     simulate(scenario, ctrl, seed=10_000, steps=5)  # warm-up: first calls load the solver
-    r = run_seeds(scenario, ctrl, seeds)
-    return r
+    counted = _Counted(ctrl)
+    ms, fails, rescues, iters = [], 0, 0, []
+    for seed in seeds:
+        ep = simulate(scenario, counted, seed=seed)
+        ms.append(ep.step_ms)
+        fails += ep.scores["solver_failures"]
+        rescues += ep.scores.get("solver_rescues", 0)
+        iters.append(ep.scores["solver_iter_mean"])
+    ms, n = np.concatenate(ms), np.array(counted.solves)
+    return {
+        "config": label,
+        "solver": settings.solver,
+        "horizon": settings.horizon,
+        "compiled": bool(ctrl.layout.compiled),
+        "steps": len(ms),
+        "step_ms_median": float(np.median(ms)),
+        "step_ms_p95": float(np.percentile(ms, 95)),
+        "step_ms_p99": float(np.percentile(ms, 99)),
+        "step_ms_max": float(ms.max()),
+        "multi_solve_share": float(np.mean(n > 1)),
+        "one_solve_ms_median": float(np.median(ms[n == 1])),
+        "one_solve_ms_p95": float(np.percentile(ms[n == 1], 95)),
+        "iterations_mean": float(np.mean(iters)),
+        "failures": int(fails),
+        "rescues": int(rescues),
+    }
 
 
 def bench_timing(quick: bool) -> dict:
     from cec import CECSettings
     from gpijax.scenario import Scenario
-    from gpijax.simulation import simulate
 
     s = Scenario()
+    seeds = range(100, 101 if quick else 103)
+    configs = [("default", CECSettings())]
+    for solver in ("fatrop", "ipopt", "sqpmethod"):
+        for N in (10,) if quick else (5, 10, 20):
+            if not (solver == "fatrop" and N == 10):
+                configs.append((solver, CECSettings(solver=solver, horizon=N)))
+    if not quick:
+        configs.append(("fatrop interpreted", CECSettings(solver="fatrop", codegen=False)))
+        configs.append(("ipopt interpreted", CECSettings(solver="ipopt", codegen=False)))
     rows = []
-    for solver in ("ipopt", "sqpmethod"):
-        for N in (5, 10) if quick else (5, 10, 20):
-            from cec import CECController
-
-            ctrl = CECController(s, CECSettings(horizon=N, solver=solver))
-            simulate(s, ctrl, seed=10_000, steps=5)
-            ms, fails, iters = [], 0, []
-            for seed in range(1 if quick else 3):
-                ep = simulate(s, ctrl, seed=seed)
-                ms.append(ep.step_ms)
-                fails += ep.scores["solver_failures"]
-                iters.append(ep.scores["solver_iter_mean"])
-            ms = np.concatenate(ms)
-            rows.append(
-                {
-                    "solver": solver,
-                    "horizon": N,
-                    "steps": len(ms),
-                    "step_ms_median": float(np.median(ms)),
-                    "step_ms_p95": float(np.percentile(ms, 95)),
-                    "step_ms_max": float(ms.max()),
-                    "iterations_mean": float(np.mean(iters)),
-                    "failures": int(fails),
-                }
-            )
+    for label, st in configs:
+        rows.append(_timing_row(label, s, st, seeds))
+        print(
+            f"{label:20s} N={st.horizon:2d}: median {rows[-1]['step_ms_median']:.2f} ms, "
+            f"p95 {rows[-1]['step_ms_p95']:.2f} ms",
+            flush=True,
+        )
     print(table(rows, list(rows[0])))
-    return {"timing": rows}
+    return {"seeds": list(seeds), "timing": rows}
 
 
 def bench_tracking(quick: bool) -> dict:
-    from cec import CECSettings
+    from benchmarks.bench_suite import _floor
+    from cec import CECController, CECSettings
     from gpijax.cache import solve_cached
     from gpijax.scenario import Scenario
     from gpijax.settings import SolverSettings
+    from gpijax.simulation import run_seeds
 
-    seeds = range(5 if quick else 20)
-    configs = [("tuned", CECSettings(horizon=10))]
+    s = Scenario()
+    seeds = range(100, 105 if quick else 200)
+    configs = [("default", CECSettings()), ("hybrid", CECSettings(horizon=5, terminal="gpi"))]
     if not quick:
         configs += [
-            ("seed", CECSettings(horizon=10)),
-            ("seed", CECSettings(horizon=5)),
-            ("tuned", CECSettings(horizon=5)),
-            ("tuned", CECSettings(horizon=20)),
-            ("tuned", CECSettings.legacy(horizon=10)),
-            ("tuned", CECSettings.legacy(horizon=10, margin=0.12)),
-            ("tuned", CECSettings.legacy(horizon=10, margin=0.16)),
-            ("tuned", CECSettings.legacy(horizon=10, margin=0.25)),
-            ("tuned", CECSettings(horizon=10, terminal="quadratic")),
-            ("tuned", CECSettings(horizon=10, shooting="single", layout="blocks")),
-            ("tuned", CECSettings(horizon=10, terminal="gpi")),
+            ("ipopt", CECSettings(solver="ipopt")),
+            ("plain", CECSettings(horizon=3)),
+            ("plain", CECSettings(horizon=5)),
+            ("plain", CECSettings(horizon=20)),
+            ("hybrid", CECSettings(horizon=3, terminal="gpi")),
+            ("hybrid", CECSettings(horizon=10, terminal="gpi")),
+            ("no terminal", CECSettings(horizon=5, terminal="none")),
+            ("table terminal (0.1.0)", CECSettings(horizon=5, terminal="gpi-table")),
+            ("0.1.0 margin scheme", CECSettings.legacy()),
         ]
+    floor = _floor(s)
+    table_policy = None
     rows = []
-    for preset, st in configs:
-        s = Scenario().with_preset(preset)
+    for label, st in configs:
         policy = None
-        if st.terminal == "gpi":
-            _, policy = solve_cached(s, SolverSettings(res=(11, 11, 20) if quick else (21, 21, 40)))
-        r = _run(s, st, seeds, policy_file=policy)
-        rows.append(
-            {
-                "preset": preset,
-                "horizon": st.horizon,
-                "terminal": st.terminal,
-                "margin": st.margin,
-                "scheme": "tightened" if st.tightening > 0 else "constant (0.1.0)",
-                "shooting": st.shooting,
-                **tracking_fields(r),
-                "solver_failures": r["summary"]["solver_failures"]["mean"],
-            }
+        if st.terminal == "gpi-table":
+            if table_policy is None:
+                _, table_policy = solve_cached(s, SolverSettings())
+            policy = table_policy
+        ctrl = CECController(s, st, policy_file=policy)
+        r = run_seeds(s, ctrl, seeds)
+        row = {
+            "config": label,
+            "solver": st.solver,
+            "horizon": st.horizon,
+            "terminal": st.terminal,
+            **tracking_fields(r),
+            "floor": floor,
+            "ratio": r["summary"]["tracking_error"]["mean"] / floor,
+            "solver_failures": r["summary"]["solver_failures"]["mean"],
+            "solver_rescues": r["summary"]["solver_rescues"]["mean"],
+        }
+        if ctrl.terminal_fit is not None:
+            row["terminal_fit_rms"] = ctrl.terminal_fit.rms
+            row["terminal_fit_max_rel"] = ctrl.terminal_fit.max_rel
+        rows.append(row)
+        print(
+            f"{label:24s} N={st.horizon:2d} {st.terminal:10s} tracking "
+            f"{row['tracking_error']:6.2f} ± {row['tracking_ci95']:.2f}  collisions "
+            f"{row['max_collision_steps']}  {row['step_ms_median']:.2f} ms/step",
+            flush=True,
         )
-    print(
-        table(
-            rows,
-            [
-                "preset",
-                "horizon",
-                "terminal",
-                "margin",
-                "scheme",
-                "shooting",
-                "tracking_error",
-                "tracking_ci95",
-                "starter_error",
-                "collision_steps",
-                "max_collision_steps",
-                "min_clearance",
-                "solver_failures",
-                "step_ms_median",
-            ],
-        )
-    )
-    return {"tracking": rows}
+    cols = [
+        "config",
+        "solver",
+        "horizon",
+        "terminal",
+        "tracking_error",
+        "tracking_ci95",
+        "ratio",
+        "starter_error",
+        "max_collision_steps",
+        "min_clearance",
+        "solver_failures",
+        "solver_rescues",
+        "step_ms_median",
+        "step_ms_p95",
+    ]
+    print(table(rows, cols))
+    return {"seeds": [seeds.start, seeds.stop - 1], "floor": floor, "tracking": rows}
 
 
 def main(argv=None) -> int:

@@ -41,6 +41,10 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
 }
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),
+    "ipopt": ([], {"solver": "ipopt"}),
+    "margins 0.14 + 1.5 σ_k (2026-12-14)": ([], {"margin": 0.14, "tightening": 1.5}),
+    "detour recheck (2026-12-14)": ([], {"detour_recheck": True}),
+    "hybrid N=5 (GPI terminal)": ([], {"horizon": 5, "terminal": "gpi"}),
     "qn=0 (0.1.0 cost)": (OLD_COST, {}),
     "no detour": ([], {"detour": False}),
     "constant 0.2 m margin (0.1.0 scheme)": ([], {"legacy": True}),
@@ -188,26 +192,30 @@ def bench_choose_cec(quick: bool) -> dict:
 
 
 def bench_report(quick: bool) -> dict:
-    """The defaults on the reporting seeds. ``GPIJAX_SUITE_ONLY=gpi`` re-runs the GPI rows alone
-    and keeps the CEC and baseline rows of the last run (after a solver change: the CEC and the
-    baseline do not use it); the JSON then says so in ``merged``."""
-    only_gpi = os.environ.get("GPIJAX_SUITE_ONLY") == "gpi"
+    """The defaults on the reporting seeds. ``GPIJAX_SUITE_ONLY=gpi`` (or ``cec``) re-runs that
+    controller's rows alone and keeps the other rows of the last run (after a change that only
+    one controller sees); the JSON then says so in ``merged``."""
+    only = os.environ.get("GPIJAX_SUITE_ONLY", "")
+    if only not in ("", "gpi", "cec"):
+        raise SystemExit(f"GPIJAX_SUITE_ONLY must be gpi or cec, got {only!r}")
     rows = _run_suite(
         "report",
         quick,
-        {"default": GPI_VARIANTS["default"]},
-        {} if only_gpi else {"default": CEC_VARIANTS["default"]},
-        baseline=not only_gpi,
+        {} if only == "cec" else {"default": GPI_VARIANTS["default"]},
+        {} if only == "gpi" else {"default": CEC_VARIANTS["default"]},
+        baseline=not only,
     )
     extra = {}
-    if only_gpi:
+    if only:
         old = json.loads((RESULTS / f"suite_report{'_quick' if quick else ''}.json").read_text())
-        kept = [r for r in old["rows"] if not r["controller"].startswith("gpi")]
+        kept = [r for r in old["rows"] if not r["controller"].startswith(only)]
         order = {name: i for i, name in enumerate(dict.fromkeys(r["scenario"] for r in rows))}
         rows = sorted(rows + kept, key=lambda r: order.get(r["scenario"], len(order)))
+        others = "CEC and baseline" if only == "gpi" else "GPI and baseline"
         extra["merged"] = (
-            f"GPI rows re-run on {time.strftime('%Y-%m-%d')}; CEC and baseline rows from the run"
-            f" of {old.get('machine', {}).get('date', 'the previous report')}"
+            f"{only.upper()} rows re-run on {time.strftime('%Y-%m-%d')}; {others} rows from the"
+            f" run of {old.get('machine', {}).get('date', 'the previous report')}"
+            + (f" ({old['merged']})" if old.get("merged") else "")
         )
     print(table(rows, COLUMNS))
     summary = summarize_variants(rows)

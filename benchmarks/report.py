@@ -171,7 +171,7 @@ def write_report() -> Path:
             f"NumPy {first.get('numpy')}; run {first.get('date')}.",
             "",
             "Timings are medians of several runs after a warm-up (spread in the JSON files); tracking figures are"
-            " means over seeds 0..19 with 95 % confidence half-widths. Every controller meets the same noise for the"
+            " means over seeds 100..199 (quick runs: 100..104) with 95 % confidence half-widths. Every controller meets the same noise for the"
             " same seed.",
             "",
         ]
@@ -190,7 +190,7 @@ def write_report() -> Path:
             rows.append(_controller_row(name, r, r["step_ms_median"], f"{r['solve_s']:.0f} s"))
     if ctrack:
         for r in ctrack["tracking"]:
-            name = f"CEC N={r['horizon']} {r['preset']} terminal={r['terminal']} margin={r['margin']} {r['shooting']}"
+            name = f"CEC {r['config']}: {r['solver']} N={r['horizon']} terminal={r['terminal']}"
             step = f"{r['step_ms_median']:.2f} / p95 {r['step_ms_p95']:.2f}"
             rows.append(_controller_row(name, r, step, "-"))
     if rows:

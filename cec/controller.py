@@ -1,9 +1,13 @@
 """The CEC controller: solve the horizon-N NLP every step, apply the first control.
 
-Where the reference enters a disc's margin within the horizon it also solves the NLP from detour guesses
-left and right of the disc(s) (only the side the warm-started plan does not already take, when
-it clearly passes all of them on one side), and applies the cheapest plan (:meth:`CECController.detour_guess`; see :mod:`cec.nlp`): a disc centred on the path is a
-symmetric local minimum that a warm start alone never leaves.
+Where the reference enters a disc's margin within the horizon and the warm-started plan does not
+clearly pass every such disc on one side, it also solves the NLP from detour guesses left and right
+of the disc(s) and applies the cheapest plan (:meth:`CECController.detour_guess`; see
+:mod:`cec.nlp`): a disc centred on the path is a symmetric local minimum that a warm start alone
+never leaves. (``detour_recheck=True``: also solve the other side's guess when the plan has chosen.)
+
+Rescue: when every solve of a step fails, IPOPT solves the same NLP from the stopping plan
+(:meth:`CECController.stop_guess`, feasible), then from the warm start (``solver_rescues``).
 
 Robust closed loop: when the solver fails or stops at its iteration limit, the controller returns
 the next control of the previous plan (shifted by one step), else a safe stop ``(v_min, 0)``,
@@ -39,6 +43,7 @@ from .nlp import (
     terminal_interpolant,
 )
 from .settings import CECSettings
+from .terminal import gpi_terminal
 
 #: Applied speeds below this (m/s) count as stopped for the ``stopped_in_margin`` statistic.
 STOPPED_SPEED = 0.05
@@ -51,19 +56,21 @@ class CECController:
         settings = CECSettings() if settings is None else settings
         self.scenario, self.settings = scenario, settings
         self.name = f"cec-{settings.solver}-N{settings.horizon}"
-        value_fn = None
+        value_fn, self.terminal_fit = None, None
         if settings.terminal == "gpi":
+            self.terminal_fit = gpi_terminal(scenario, settings.terminal_res, policy_file)
+        elif settings.terminal == "gpi-table":
             from gpijax.errors import GpijaxError
             from gpijax.lookup import load_policy
 
             if policy_file is None:
-                raise GpijaxError("--terminal gpi needs --policy F.h5 (a solved GPI policy file)")
+                raise GpijaxError("--terminal gpi-table needs --policy F.h5 (a GPI policy file)")
             table = load_policy(policy_file, scenario=scenario)
             value_fn = terminal_interpolant(table.value, table.grid)
         self._value_fn, self._rescue = value_fn, None
         self.solver, self.layout, self.bounds = build_nlp(scenario, settings, value_fn)
         #: outer margins m_1..m_N of the prediction steps (m)
-        self.margins = margin_sequence(settings, position_noise_std(scenario))
+        self.margins = margin_sequence(settings, scenario)
         self.ref = scenario.reference_table()
         self.T = scenario.period
         self.reset()
@@ -79,7 +86,6 @@ class CECController:
         self._lam_g = None
         self.last_stats: dict = {}
         self._step_key, self._step_data = None, None
-        self._side_plans: dict[float, tuple[int, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ helpers
     def parameters(self, k: int, e0: np.ndarray) -> np.ndarray:
@@ -87,7 +93,10 @@ class CECController:
         ks = (k + np.arange(N + 1)) % T
         r = self.ref[ks]
         dalpha = wrap_angle(r[1:, 2] - r[:-1, 2])
-        return np.concatenate([e0, r[:, :2].ravel(), r[:-1, 2], dalpha, [float((k + N) % T)]])
+        theta = [] if self.terminal_fit is None else self.terminal_fit.coeffs[(k + N) % T]
+        return np.concatenate(
+            [e0, r[:, :2].ravel(), r[:-1, 2], dalpha, [float((k + N) % T)], theta]
+        )
 
     def _initial_guess(self, k: int, e0: np.ndarray) -> np.ndarray:
         if self._x is not None and self.settings.warm_start:
@@ -125,15 +134,6 @@ class CECController:
             e = e + np.array(d)
             out.append(e)
         return np.array(out).reshape(-1, 3)
-
-    def _side_guess(self, k: int, state, side: float) -> np.ndarray:
-        """The detour guess of ``side``: last step's detour plan of that side shifted, when there
-        is one (a run of detour steps), else :meth:`detour_guess`."""
-        prev = self._side_plans.get(side)
-        if prev is not None and prev[0] == k - 1 and self.settings.warm_start:
-            e0 = tracking_error(np.asarray(state, dtype=float), self.ref[k % self.T])
-            return self.shifted(k, e0, prev[1])
-        return self.detour_guess(k, state, side)
 
     def stop_guess(self, k: int, state) -> np.ndarray:
         """The plan that brakes to ``v_min`` and stops turning, with its predicted errors and
@@ -278,9 +278,7 @@ class CECController:
             if taken and not self.settings.detour_recheck:
                 sides = []  # the plan passes every disc on one side: keep it
             for side in sides:
-                xs, st = self.solve(k, state, x0=self._side_guess(k, state, side))
-                if self._ok(xs, st):
-                    self._side_plans[side] = (k, xs)
+                xs, st = self.solve(k, state, x0=self.detour_guess(k, state, side))
                 if "iter_count" in st:  # -1 stays "unknown" only if no solve reported a count
                     iters = max(iters, 0) + int(st["iter_count"])
                 f = self._objective(xs, st)
@@ -289,10 +287,13 @@ class CECController:
                 ):
                     x, stats, best = xs, st, f
         if not self._ok(x, stats) and self.settings.rescue and self.settings.solver != "ipopt":
-            self.rescues += 1  # the step's solves failed: IPOPT from the stopping plan
-            x, stats = self.solve(k, state, x0=self.stop_guess(k, state), rescue=True)
-            if "iter_count" in stats:
-                iters = max(iters, 0) + int(stats["iter_count"])
+            self.rescues += 1  # the step's solves failed: IPOPT from the stopping plan, then
+            for guess in (self.stop_guess(k, state), None):  # from the warm start
+                x, stats = self.solve(k, state, x0=guess, rescue=True)
+                if "iter_count" in stats:
+                    iters = max(iters, 0) + int(stats["iter_count"])
+                if self._ok(x, stats):
+                    break
         self.last_stats = stats
         self.iterations.append(iters)
         if self._ok(x, stats):

@@ -30,10 +30,11 @@ subject to ``e_{k+1} = g(e_k, u_k)`` (seed eq. 5-6, noise-free), ``u_lb ≤ u_k 
 k = 1..N, with ``p_k = ē_k + r_k`` the predicted position and ``c_j, r_j`` the discs:
 
 - **soft outer margin** (tightened with the prediction step, as in stochastic MPC: the noise-free
-  prediction ``k`` steps ahead is off by a random walk of ``k`` steps, std ``σ_p √k`` along any
-  direction, ``σ_p`` the largest position noise std of the robot)::
+  prediction ``k`` steps ahead is off by ``k`` steps of noise; :func:`prediction_std` gives its
+  std ``σ_k`` along the worst direction, ``σ_k² = k σ_p² + (v_max Δ σ_θ)² Σ_{j<k} j²``: the
+  position noise's random walk plus the sideways drift of the heading noise)::
 
-      m_k = m_0 + κ σ_p √k,      ‖p_k - c_j‖² + S_{kj} ≥ (r_j + m_k)²,   S ≥ 0
+      m_k = m_0 + κ σ_k,      ‖p_k - c_j‖² + S_{kj} ≥ (r_j + m_k)²,   S ≥ 0
 
   ``m_0`` is ``CECSettings.margin`` and ``κ`` is ``CECSettings.tightening``; ``κ = 0`` is the old
   constant margin ``m_k = m_0``. The slack keeps a start inside the margin feasible.
@@ -102,6 +103,7 @@ from gpijax.scenario import Scenario
 
 from .codegen import codegen_enabled, compiled_nlpsol
 from .settings import CECSettings
+from .terminal import FEATURES, features
 
 
 @dataclass
@@ -181,10 +183,25 @@ def position_noise_std(scenario: Scenario) -> float:
     return scenario.robot.position_noise_std
 
 
-def margin_sequence(settings: CECSettings, sigma_p: float) -> np.ndarray:
-    """Outer margins ``m_k = margin + κ σ_p √k`` of the prediction steps k = 1..N, shape ``(N,)``."""
-    k = np.arange(1, settings.horizon + 1, dtype=float)
-    return settings.margin + settings.tightening * sigma_p * np.sqrt(k)
+def prediction_std(scenario: Scenario, horizon: int) -> np.ndarray:
+    """``σ_k``, k = 1..N: the std of the noise-free prediction's position error k steps ahead.
+
+    Open loop, along the worst direction: the position noise is a random walk (``k σ_p²``) and
+    the heading noise ``σ_θ`` of step ``i`` moves every later step sideways by ``v Δ`` per radian,
+    so ``k − i`` steps later by ``v Δ (k − i) w_θ``; with ``v = v_max``::
+
+        σ_k² = k σ_p² + (v_max Δ σ_θ)² Σ_{j=1}^{k-1} j²
+    """
+    rb = scenario.robot
+    k = np.arange(1, horizon + 1, dtype=float)
+    turn = rb.v_max * rb.dt * rb.noise_std[2]
+    return np.sqrt(k * position_noise_std(scenario) ** 2 + turn**2 * (k - 1) * k * (2 * k - 1) / 6)
+
+
+def margin_sequence(settings: CECSettings, scenario: Scenario) -> np.ndarray:
+    """Outer margins ``m_k = margin + κ σ_k`` of the prediction steps k = 1..N, shape ``(N,)``
+    (``σ_k`` from :func:`prediction_std`)."""
+    return settings.margin + settings.tightening * prediction_std(scenario, settings.horizon)
 
 
 def _error_step(e, u, r_k, r_k1, alpha_k, dalpha, dt):
@@ -231,11 +248,11 @@ def stage_cost_model(scenario: Scenario, settings: CECSettings):
     return c
 
 
-def hard_margin(settings: CECSettings, sigma_p: float) -> float | None:
+def hard_margin(settings: CECSettings, scenario: Scenario) -> float | None:
     """The effective hard margin ``h = min(hard_margin, m_1)`` (``None`` without one)."""
     if settings.hard_margin is None:
         return None
-    return float(min(settings.hard_margin, margin_sequence(settings, sigma_p)[0]))
+    return float(min(settings.hard_margin, margin_sequence(settings, scenario)[0]))
 
 
 def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function | None = None):
@@ -250,7 +267,7 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     obstacles = scenario.world.obstacles
     n_obs = len(obstacles)
     sigma_p = position_noise_std(scenario)
-    margins = margin_sequence(settings, sigma_p)
+    margins = margin_sequence(settings, scenario)
     band = float(margins[-1]) + sigma_p  # where the stop and facing costs act (ramp over σ_p)
     multiple = settings.shooting == "multiple"
     stages = settings.layout == "stages"
@@ -264,10 +281,12 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     A_ = ca.SX.sym("alpha", N)  # headings α_0..α_{N-1}
     D_ = ca.SX.sym("dalpha", N)  # wrap(α_{k+1} - α_k)
     t_term = ca.SX.sym("t_term")
+    # the fitted GPI terminal value's coefficients of slice t_term (cec.terminal)
+    th_term = ca.SX.sym("theta_term", len(FEATURES) if settings.terminal == "gpi" else 0)
     # the parameters start with e_0 in both layouts (in "stages" that slot is unused: e_0 is a
     # variable there), so one parameter vector serves both
     e0_slot = ca.SX.sym("e0_unused", 3) if stages else e_sym[0]
-    p = ca.vertcat(e0_slot, ca.vec(R_), A_, D_, t_term)
+    p = ca.vertcat(e0_slot, ca.vec(R_), A_, D_, t_term, th_term)
 
     R0, R1 = c.R
     cost_model = stage_cost_model(scenario, settings)
@@ -309,8 +328,11 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     if settings.terminal == "quadratic":
         cost += c.gamma**N * settings.terminal_weight * tracking(eN)
     elif settings.terminal == "gpi":
+        phi = features(eN[0], eN[1], eN[2], cos=ca.cos, sin=ca.sin, sqrt=ca.sqrt)
+        cost += c.gamma**N * ca.dot(ca.vertcat(*phi), th_term)
+    elif settings.terminal == "gpi-table":
         if value_fn is None:
-            raise ValueError("terminal='gpi' needs a value function")
+            raise ValueError("terminal='gpi-table' needs a value function")
         cost += c.gamma**N * value_fn(ca.vertcat(t_term, eN))
     if n_obs:
         s_all = ca.vertcat(*s_sym)
@@ -413,12 +435,12 @@ def stage_bounds(
     if layout.hard_rows is not None and layout.hard_rows.size:
         sigma_p = position_noise_std(scenario)
         slack = HARD_SLACK * sigma_p
-        h = hard_margin(settings, sigma_p)
+        h = hard_margin(settings, scenario)
         for j, (cx, cy, rad) in enumerate(scenario.world.obstacles):
             dist = float(np.hypot(px - cx, py - cy))
             lbg[layout.hard_rows[j]] = max(min(rad + h, dist - slack), 0.0) ** 2
     if settings.wall_margin and layout.wall_rows is not None:
-        m = margin_sequence(settings, position_noise_std(scenario))
+        m = margin_sequence(settings, scenario)
         x0, x1, y0, y1 = scenario.world.workspace
         rx, ry = layout.wall_rows[:, 0], layout.wall_rows[:, 1]
         lbg[rx] = np.minimum(x0 + m, px)

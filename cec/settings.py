@@ -9,7 +9,7 @@ from gpijax.errors import GpijaxError
 
 SOLVERS = ("ipopt", "fatrop", "sqpmethod")
 LAYOUTS = ("stages", "blocks")
-TERMINALS = ("none", "quadratic", "gpi")
+TERMINALS = ("none", "quadratic", "gpi", "gpi-table")
 
 
 @dataclass(frozen=True)
@@ -17,21 +17,28 @@ class CECSettings:
     """Receding-horizon certainty-equivalent control.
 
     The obstacle handling (see :mod:`cec.nlp` for the math) defaults to a margin tightened with
-    the prediction step, ``m_k = margin + tightening · σ_p · √k`` = 0.20 m at k = 1 (5 σ_p of the
-    suite's 0.04 m noise) growing to 0.33 m at k = 10, plus a stop cost, so that the plan never
-    parks next to a disc where noise can push it in (it cannot back away with ``v ≥ 0``).
+    the prediction step, ``m_k = margin + tightening · σ_k`` (``σ_k`` the std of k steps of
+    noise, :func:`cec.nlp.prediction_std`) = 0.20 m at k = 1 (5 σ_p of the suite's 0.04 m noise:
+    what the next step's noise must not cross) growing to 0.27 m at k = 10, plus a stop cost, so
+    that the plan never parks next to a disc where noise can push it in (it cannot back away
+    with ``v ≥ 0``). Chosen on the scenario suite, seeds 0..19 (README, "Choosing the defaults").
     :meth:`legacy` gives the old scheme (a constant soft 0.2 m margin, bare workspace).
 
     Attributes:
         horizon: N, steps predicted.
-        solver: ``ipopt`` (default), ``fatrop`` (structure-exploiting interior point, ``stages``
-            layout) or ``sqpmethod`` (with ``qrqp``).
+        solver: ``fatrop`` (default: the structure-exploiting interior point on the ``stages``
+            layout, 3x faster than IPOPT here), ``ipopt`` or ``sqpmethod`` (with ``qrqp``).
         terminal: ``none`` (the seed's), ``quadratic`` (``terminal_weight`` × the stage's state
-            weights) or ``gpi`` (a solved GPI value function, from a policy file).
+            weights), ``gpi`` (the hybrid: a smooth per-slice fit of the value of the
+            obstacle-free problem solved by GPI at ``terminal_res``, :mod:`cec.terminal`; or of
+            a given policy file's value) or ``gpi-table`` (a policy file's value table itself,
+            multilinear: the 0.1.0 GPI terminal cost, a poor NLP cost).
+        terminal_res: GPI grid ``(n_x, n_y, n_θ)`` of the obstacle-free solve behind ``gpi``.
         margin: ``m_0`` (m), the soft safety margin added to each obstacle radius before the
             tightening: constraints act on noise-free predictions, so noise needs room.
-        tightening: κ, growth of the margin with the prediction step in units of the position
-            noise std ``σ_p`` (a k-step random walk has std ``σ_p √k``); 0: constant ``margin``.
+        tightening: κ, growth of the margin with the prediction step in units of ``σ_k``, the
+            std of the prediction's position error k steps ahead (:func:`cec.nlp.prediction_std`;
+            ``σ_p √k`` for the position noise alone); 0: constant ``margin``.
         hard_margin: inner margin ``h`` (m) of the first prediction step, enforced without slack
             and relative to the current clearance (``min(h, d_0 - σ_p/4)``, so always feasible);
             capped at ``m_1``, so ``inf`` (the default) is ``m_1`` itself; ``None`` for none.
@@ -70,11 +77,12 @@ class CECSettings:
     """
 
     horizon: int = 10
-    solver: str = "ipopt"
+    solver: str = "fatrop"
     terminal: str = "quadratic"
     terminal_weight: float = 5.0
-    margin: float = 0.14
-    tightening: float = 1.5
+    terminal_res: tuple[int, int, int] = (21, 21, 40)
+    margin: float = 0.17
+    tightening: float = 0.75
     hard_margin: float | None = math.inf
     wall_margin: bool = True
     stop_weight: float = 300.0
@@ -84,7 +92,7 @@ class CECSettings:
     norm_weight: float | None = None
     detour: bool = True
     detour_hysteresis: float = 0.01
-    detour_recheck: bool = True
+    detour_recheck: bool = False
     norm_eps: float = 0.1
     shooting: str = "multiple"
     layout: str = "stages"
@@ -154,6 +162,11 @@ class CECSettings:
         if self.solver == "fatrop" and self.layout != "stages":
             raise GpijaxError(
                 "--solver fatrop needs layout='stages' (fatrop reads the stages off it)"
+            )
+        res = tuple(self.terminal_res)
+        if len(res) != 3 or not all(isinstance(n, int) and n >= 3 for n in res):
+            raise GpijaxError(
+                f"terminal_res must be three integers >= 3 (n_x, n_y, n_θ), got {self.terminal_res}"
             )
         if self.max_iter < 1:
             raise GpijaxError(f"max_iter must be at least 1, got {self.max_iter}")

@@ -28,6 +28,8 @@ from .fileio import (
 from .progress import print_progress
 
 CONTROLLERS = ("simple", "gpi", "cec")
+CEC_SOLVERS = ("ipopt", "fatrop", "sqpmethod")  # cec.settings.SOLVERS (cec is imported lazily)
+CEC_TERMINALS = ("none", "quadratic", "gpi", "gpi-table")  # cec.settings.TERMINALS
 MAX_SEEDS = 10_000
 MAX_HORIZON = 1000
 
@@ -302,14 +304,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--horizon", type=_integer(1, MAX_HORIZON), default=None, help="CEC: horizon N"
     )
     sim.add_argument(
-        "--solver", default=None, help="CEC: NLP solver (ipopt, fatrop, sqpmethod; default: CECSettings')"
+        "--solver",
+        choices=CEC_SOLVERS,
+        default=None,
+        help="CEC: NLP solver (default: CECSettings', fatrop)",
     )
     sim.add_argument("--quiet", action="store_true", help="GPI: no solve progress on a cache miss")
     sim.add_argument(
         "--terminal",
-        choices=("none", "quadratic", "gpi"),
+        choices=CEC_TERMINALS,
         default=None,
-        help="CEC: terminal cost (default: CECSettings', quadratic)",
+        help="CEC: terminal cost (default: CECSettings', quadratic; gpi: the hybrid, a smooth fit "
+        "of the obstacle-free GPI value; gpi-table: --policy's value table)",
     )
     sim.add_argument(
         "--margin",

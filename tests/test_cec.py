@@ -49,17 +49,16 @@ def test_noise_free_closed_loop_tracks_without_collisions(scenario):
     assert ep.scores["solver_failures"] == 0
 
 
-def test_warm_start_cuts_iterations(scenario):
-    warm = CECController(scenario, CECSettings(horizon=10))
-    ep = simulate(scenario, warm, noise=False, steps=30)
-    k = 30
-    state = ep.states[-1]
-    warm.control(k, state)
-    warm_iters = warm.last_stats["iter_count"]
-    cold = CECController(scenario, CECSettings(horizon=10, warm_start=False))
-    cold.control(k, state)
-    cold_iters = cold.last_stats["iter_count"]
-    assert warm_iters < cold_iters
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop"])
+def test_warm_start_cuts_iterations(scenario, solver):
+    """Over 40 noise-free steps the shifted previous plan (IPOPT: and its multipliers; fatrop
+    takes the primal point only) needs fewer iterations per step than the cold guess."""
+    mean_iters = []
+    for warm in (True, False):
+        st = CECSettings(horizon=10, solver=solver, warm_start=warm, detour=False)
+        ep = simulate(scenario, CECController(scenario, st), noise=False, steps=40)
+        mean_iters.append(ep.scores["solver_iter_mean"])
+    assert mean_iters[0] < 0.85 * mean_iters[1]
 
 
 def test_failure_path_returns_bounded_control_and_counts(scenario):
@@ -117,17 +116,23 @@ def test_other_solver_runs(scenario, solver):
 
 
 def test_tightened_margins_follow_the_formula(scenario):
-    """m_k = margin + κ σ_p √k, σ_p the position noise std; κ = 0 (legacy) is constant."""
+    """m_k = margin + κ σ_k with σ_k² = k σ_p² + (v_max Δ σ_θ)² Σ_{j<k} j² (k steps of noise);
+    κ = 0 (legacy) is constant."""
     ctrl = CECController(scenario, CECSettings(horizon=6, margin=0.1, tightening=2.0))
-    sigma_p = max(scenario.robot.noise_std[:2])
-    np.testing.assert_allclose(ctrl.margins, 0.1 + 2.0 * sigma_p * np.sqrt(np.arange(1, 7)))
+    # by hand, σ_p = 0.04, v_max Δ σ_θ = 1.0 · 0.5 · 0.004 = 0.002: σ_k² = 0.0016 k + 4e-6 Σ j²
+    assert scenario.robot.noise_std == (0.04, 0.04, 0.004)
+    assert (scenario.robot.v_max, scenario.robot.dt) == (1.0, 0.5)
+    sq = [0, 1, 5, 14, 30, 55]  # Σ_{j<k} j², k = 1..6
+    want = [0.1 + 2.0 * np.sqrt(0.0016 * k + 4e-6 * sq[k - 1]) for k in range(1, 7)]
+    np.testing.assert_allclose(ctrl.margins, want, rtol=1e-12)
+    assert np.all(np.diff(ctrl.margins) > 0)  # grows with k
     # the soft obstacle rows of the NLP carry (r_j + m_k)²
     lbg = ctrl.bounds["lbg"]
     for m in ctrl.margins:
         for _, _, r in scenario.world.obstacles:
             assert np.any(np.isclose(lbg, (r + m) ** 2, rtol=0, atol=1e-12))
     default = CECController(scenario, CECSettings())
-    assert default.margins[0] == pytest.approx(0.2) and default.margins[-1] > 0.3
+    assert default.margins[0] == pytest.approx(0.2) and default.margins[-1] > 0.25
     legacy = CECController(scenario, CECSettings.legacy())
     np.testing.assert_allclose(legacy.margins, 0.2)
 
@@ -189,7 +194,7 @@ def test_stopped_in_margin_counts_a_hand_made_case(scenario, monkeypatch):
     lay = ctrl.layout
     speed = {"v": 0.0}
 
-    def fake_solve(k, state, x0=None):
+    def fake_solve(k, state, x0=None, rescue=False):
         u = np.zeros((lay.N, 2))
         u[0, 0] = speed["v"]
         x = lay.pack(u)
@@ -220,7 +225,9 @@ def test_failed_solve_does_not_replay_a_plan_into_a_disc(scenario, monkeypatch):
     state = np.array([cx, cy - r - 0.1, np.pi / 2])  # inside the margin, facing the disc
     ctrl._x = ctrl.layout.pack(np.tile([1.0, 0.3], (ctrl.settings.horizon, 1)))  # full speed
     monkeypatch.setattr(
-        ctrl, "solve", lambda k, s, x0=None: (np.zeros(ctrl.layout.n_x), {"success": False})
+        ctrl,
+        "solve",
+        lambda k, s, x0=None, rescue=False: (np.zeros(ctrl.layout.n_x), {"success": False}),
     )
     v, w = ctrl.control(0, state)
     assert v == scenario.robot.v_min and w == pytest.approx(0.3)
@@ -373,8 +380,12 @@ def test_stage_layout_solves_the_same_problem_as_the_block_layout():
     (e_0 a parameter) are the same NLP: IPOPT reaches the same optimum on fixed instances."""
     s = Scenario()
     for k, state in _fixed_instances(s):
-        f_b, u_b, e_b = _solve_fixed(s, CECSettings(layout="blocks", detour=False), k, state)
-        f_s, u_s, e_s = _solve_fixed(s, CECSettings(layout="stages", detour=False), k, state)
+        f_b, u_b, e_b = _solve_fixed(
+            s, CECSettings(solver="ipopt", layout="blocks", detour=False), k, state
+        )
+        f_s, u_s, e_s = _solve_fixed(
+            s, CECSettings(solver="ipopt", layout="stages", detour=False), k, state
+        )
         assert f_s == pytest.approx(f_b, rel=1e-7)
         np.testing.assert_allclose(u_s, u_b, atol=1e-5)
         np.testing.assert_allclose(e_s, e_b, atol=1e-5)
@@ -396,7 +407,7 @@ def test_layout_pack_and_split_are_inverse():
     s = Scenario()
     rng = np.random.default_rng(3)
     for layout in ("stages", "blocks"):
-        lay = CECController(s, CECSettings(horizon=4, layout=layout)).layout
+        lay = CECController(s, CECSettings(horizon=4, solver="ipopt", layout=layout)).layout
         u, e, sl = rng.normal(size=(4, 2)), rng.normal(size=(4, 3)), rng.normal(size=(4, 2))
         x = lay.pack(u, e, sl, np.ones(3))
         got = lay.split(x)
@@ -413,4 +424,47 @@ def test_layout_and_solver_combinations_are_checked():
         CECSettings(solver="fatrop", layout="blocks")
     with pytest.raises(GpijaxError, match="shooting"):
         CECSettings(shooting="single")
-    CECSettings(shooting="single", layout="blocks")
+    CECSettings(shooting="single", layout="blocks", solver="ipopt")
+
+
+def test_rescue_solves_with_ipopt_from_the_stopping_plan(scenario, monkeypatch):
+    """When every solve of a step fails, IPOPT solves from the feasible stopping plan; the step
+    counts a rescue, not a failure, and applies the rescued plan."""
+    ctrl = CECController(scenario, CECSettings(solver="fatrop", detour=False))
+    real = ctrl.solve
+    calls = []
+
+    def failing_first(k, state, x0=None, rescue=False):
+        calls.append(rescue)
+        x, st = real(k, state, x0, rescue)
+        if not rescue:
+            st = {**st, "success": False}
+        return x, st
+
+    monkeypatch.setattr(ctrl, "solve", failing_first)
+    state = np.array(scenario.episode.start)
+    v, w = ctrl.control(0, state)
+    assert calls == [False, True]  # one rescue solve: it succeeded
+    assert ctrl.rescues == 1 and ctrl.failures == 0
+    assert ctrl.episode_stats()["solver_rescues"] == 1
+    x_ipopt, _ = CECController(scenario, CECSettings(solver="ipopt", detour=False)).solve(0, state)
+    u_ipopt = ctrl.layout.split(x_ipopt)[0][0]
+    assert (v, w) == pytest.approx(tuple(u_ipopt), abs=1e-3)  # IPOPT's optimum, applied
+
+
+def test_stop_guess_is_feasible_for_the_hard_rows(scenario):
+    """The stopping plan satisfies every constraint row of the NLP (disc rows through its slacks),
+    also pushed inside a disc's margin."""
+    from cec.nlp import stage_bounds
+
+    ctrl = CECController(scenario, CECSettings(solver="fatrop"))
+    cx, cy, r = scenario.world.obstacles[1]
+    for k, state in [
+        (0, np.array(scenario.episode.start)),
+        (20, np.array([cx, cy - r - 0.05, 1.5])),
+    ]:
+        x = ctrl.stop_guess(k, state)
+        e0 = tracking_error(state, ctrl.ref[k])
+        g = np.asarray(ctrl.solver.get_function("nlp_g")(x, ctrl.parameters(k, e0))).ravel()
+        lbg, ubg = stage_bounds(ctrl.bounds, ctrl.layout, scenario, ctrl.settings, state)
+        assert np.all(g >= lbg - 1e-9) and np.all(g <= ubg + 1e-9)

@@ -164,3 +164,10 @@ def test_gpi_cache_miss_shows_solve_progress(capsys):
     assert "cache hit" in capsys.readouterr().err
     assert main([*argv, "--quiet"]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_cli_cec_choices_match_the_settings():
+    from cec.settings import SOLVERS, TERMINALS
+    from gpijax.cli import CEC_SOLVERS, CEC_TERMINALS
+
+    assert set(CEC_SOLVERS) == set(SOLVERS) and set(CEC_TERMINALS) == set(TERMINALS)
