@@ -4,8 +4,9 @@
 
 - ``timing``: default scenario, seeds 100..102 (quick: 100), every step timed by the simulator:
   median, p95, p99 and max per step, the share of steps that also solve detour plans and the
-  median of the one-solve steps, iterations, solver failures and IPOPT rescues; fatrop also
-  without compiled NLP functions (``codegen=False``) and at IPOPT's old settings' solver.
+  median of the one-solve steps, iterations, solver failures and IPOPT rescues; fatrop and IPOPT
+  at N = 5, 10, 20, both also interpreted (``codegen=False``), IPOPT on the 0.1.0 block layout,
+  and ``sqpmethod`` with ``qrqp`` (one seed, 30 iterations: its failing solves take seconds).
 - ``tracking``: default scenario, seeds 100..199 (quick: 100..104): the default, the other
   solvers, plain horizons N = 3, 5, 10, 20 against the hybrid (GPI terminal value, N = 3, 5),
   the 0.1.0 table terminal and the 0.1.0 margin scheme; with the deterministic floor and the
@@ -50,62 +51,81 @@ class _Counted:
         return self.ctrl.episode_stats()
 
 
-def _timing_row(label: str, scenario, settings, seeds) -> dict:
-    from cec import CECController
-    from gpijax.simulation import simulate
+class _Timed:
+    """One timing configuration: its controller and the steps measured so far."""
 
-    ctrl = CECController(scenario, settings)
-    simulate(scenario, ctrl, seed=10_000, steps=5)  # warm-up: first calls load the solver
-    counted = _Counted(ctrl)
-    ms, fails, rescues, iters = [], 0, 0, []
-    for seed in seeds:
-        ep = simulate(scenario, counted, seed=seed)
-        ms.append(ep.step_ms)
-        fails += ep.scores["solver_failures"]
-        rescues += ep.scores.get("solver_rescues", 0)
-        iters.append(ep.scores["solver_iter_mean"])
-    ms, n = np.concatenate(ms), np.array(counted.solves)
-    return {
-        "config": label,
-        "solver": settings.solver,
-        "horizon": settings.horizon,
-        "compiled": bool(ctrl.layout.compiled),
-        "steps": len(ms),
-        "step_ms_median": float(np.median(ms)),
-        "step_ms_p95": float(np.percentile(ms, 95)),
-        "step_ms_p99": float(np.percentile(ms, 99)),
-        "step_ms_max": float(ms.max()),
-        "multi_solve_share": float(np.mean(n > 1)),
-        "one_solve_ms_median": float(np.median(ms[n == 1])),
-        "one_solve_ms_p95": float(np.percentile(ms[n == 1], 95)),
-        "iterations_mean": float(np.mean(iters)),
-        "failures": int(fails),
-        "rescues": int(rescues),
-    }
+    def __init__(self, label: str, scenario, settings, seeds):
+        from cec import CECController
+        from gpijax.simulation import simulate
+
+        self.label, self.settings, self.seeds = label, settings, list(seeds)
+        self.ctrl = CECController(scenario, settings)
+        simulate(scenario, self.ctrl, seed=10_000, steps=5)  # warm-up: first calls load the solver
+        self.counted = _Counted(self.ctrl)
+        self.ms, self.fails, self.rescues, self.iters = [], 0, 0, []
+
+    def run(self, scenario, seed: int) -> None:
+        from gpijax.simulation import simulate
+
+        ep = simulate(scenario, self.counted, seed=seed)
+        self.ms.append(ep.step_ms)
+        self.fails += ep.scores["solver_failures"]
+        self.rescues += ep.scores.get("solver_rescues", 0)
+        self.iters.append(ep.scores["solver_iter_mean"])
+
+    def row(self) -> dict:
+        ms, n = np.concatenate(self.ms), np.array(self.counted.solves)
+        st = self.settings
+        return {
+            "config": self.label,
+            "solver": st.solver,
+            "horizon": st.horizon,
+            "layout": st.layout,
+            "compiled": bool(self.ctrl.layout.compiled),
+            "steps": len(ms),
+            "step_ms_median": float(np.median(ms)),
+            "step_ms_p95": float(np.percentile(ms, 95)),
+            "step_ms_p99": float(np.percentile(ms, 99)),
+            "step_ms_max": float(ms.max()),
+            "multi_solve_share": float(np.mean(n > 1)),
+            "one_solve_ms_median": float(np.median(ms[n == 1])),
+            "one_solve_ms_p95": float(np.percentile(ms[n == 1], 95)),
+            "iterations_mean": float(np.mean(self.iters)),
+            "failures": int(self.fails),
+            "rescues": int(self.rescues),
+        }
 
 
 def bench_timing(quick: bool) -> dict:
+    """Every configuration runs one episode per round, in turn, so that the machine's drift
+    affects all alike; ``median_vs_default`` is the ratio of medians measured in this run."""
     from cec import CECSettings
     from gpijax.scenario import Scenario
 
     s = Scenario()
-    seeds = range(100, 101 if quick else 103)
-    configs = [("default", CECSettings())]
-    for solver in ("fatrop", "ipopt", "sqpmethod"):
+    seeds = range(100, 101 if quick else 105)
+    configs = [("default", CECSettings(), seeds)]
+    for solver in ("fatrop", "ipopt"):
         for N in (10,) if quick else (5, 10, 20):
             if not (solver == "fatrop" and N == 10):
-                configs.append((solver, CECSettings(solver=solver, horizon=N)))
+                configs.append((solver, CECSettings(solver=solver, horizon=N), seeds))
     if not quick:
-        configs.append(("fatrop interpreted", CECSettings(solver="fatrop", codegen=False)))
-        configs.append(("ipopt interpreted", CECSettings(solver="ipopt", codegen=False)))
-    rows = []
-    for label, st in configs:
-        rows.append(_timing_row(label, s, st, seeds))
-        print(
-            f"{label:20s} N={st.horizon:2d}: median {rows[-1]['step_ms_median']:.2f} ms, "
-            f"p95 {rows[-1]['step_ms_p95']:.2f} ms",
-            flush=True,
-        )
+        configs += [
+            ("fatrop interpreted", CECSettings(codegen=False), seeds),
+            ("ipopt interpreted", CECSettings(solver="ipopt", codegen=False), seeds),
+            ("ipopt, 0.1.0 block layout", CECSettings(solver="ipopt", layout="blocks"), seeds),
+            # qrqp fails often and a failing SQP solve takes up to seconds: one seed, 30 iterations
+            ("sqpmethod (qrqp)", CECSettings(solver="sqpmethod", max_iter=30), seeds[:1]),
+        ]
+    timed = [_Timed(label, s, st, sd) for label, st, sd in configs]
+    for seed in seeds:
+        for t in timed:
+            if seed in t.seeds:
+                t.run(s, seed)
+        print(f"seed {seed} done", flush=True)
+    rows = [t.row() for t in timed]
+    for r in rows:
+        r["median_vs_default"] = r["step_ms_median"] / rows[0]["step_ms_median"]
     print(table(rows, list(rows[0])))
     return {"seeds": list(seeds), "timing": rows}
 

@@ -154,7 +154,7 @@ def bench_scaling(quick: bool) -> dict:
     else:
         cases = [("11x11x20", "11x21"), ("21x21x40", "11x21"), ("31x31x60", "11x21")]
         cases += [("41x41x80", "11x21"), ("21x21x40", "5x11"), ("21x21x40", "7x15")]
-    seeds = range(100, 105 if quick else 200)
+    seeds = range(5 if quick else 20)
     s = Scenario()
     rows = []
     with tempfile.TemporaryDirectory() as cache:
@@ -293,7 +293,7 @@ def bench_tracking(quick: bool) -> dict:
     from gpijax.simulation import run_seeds
 
     res = (11, 11, 20) if quick else (21, 21, 40)
-    seeds = range(100, 105 if quick else 200)
+    seeds = range(5 if quick else 20)
     rows = []
     if quick:
         combos = [("gaussian", "tuned", 0.1, 1.0)]

@@ -68,8 +68,8 @@ def _pareto_plot(scaling: list[dict], cec_rows: list[dict] | None, path: Path) -
             c["tracking_error"],
             color="C1",
             ls="--",
-            label=f"best collision-free CEC: N={c['horizon']}, {c['preset']}, margin {c['margin']} m,"
-            f" {c['step_ms_median']:.1f} ms per step online",
+            label=f"best collision-free CEC ({c['config']}): {c['solver']} N={c['horizon']},"
+            f" {c['step_ms_median']:.1f} ms per step online (seeds 100..199)",
         )
     ax.set_xscale("log")
     ax.set_xlabel("GPI offline solve time [s] (cold, 2 cores)")
@@ -171,7 +171,7 @@ def write_report() -> Path:
             f"NumPy {first.get('numpy')}; run {first.get('date')}.",
             "",
             "Timings are medians of several runs after a warm-up (spread in the JSON files); tracking figures are"
-            " means over seeds 100..199 (quick runs: 100..104) with 95 % confidence half-widths. Every controller meets the same noise for the"
+            " means over seeds 0..19 (GPI, baseline) or 100..199 (CEC; quick runs: 100..104) with 95 % confidence half-widths, as each table says. Every controller meets the same noise for the"
             " same seed.",
             "",
         ]
@@ -188,11 +188,6 @@ def write_report() -> Path:
                 f" E={r.get('extent')} ({r['lookup']})"
             )
             rows.append(_controller_row(name, r, r["step_ms_median"], f"{r['solve_s']:.0f} s"))
-    if ctrack:
-        for r in ctrack["tracking"]:
-            name = f"CEC {r['config']}: {r['solver']} N={r['horizon']} terminal={r['terminal']}"
-            step = f"{r['step_ms_median']:.2f} / p95 {r['step_ms_p95']:.2f}"
-            rows.append(_controller_row(name, r, step, "-"))
     if rows:
         sections.append(
             (
@@ -317,6 +312,32 @@ def write_report() -> Path:
             )
         for note in notes:
             sections.append(("Note on the resolution rows", note))
+    if ctrack:
+        seeds = ctrack.get("seeds", ["?", "?"])
+        sections.append(
+            (
+                f"CEC variants on the default scenario (seeds {seeds[0]}..{seeds[-1]}; floor"
+                f" {ctrack.get('floor', float('nan')):.1f})" + _tag(qctr),
+                table(
+                    ctrack["tracking"],
+                    [
+                        "config",
+                        "solver",
+                        "horizon",
+                        "terminal",
+                        "tracking_error",
+                        "tracking_ci95",
+                        "ratio",
+                        "max_collision_steps",
+                        "min_clearance",
+                        "solver_failures",
+                        "solver_rescues",
+                        "step_ms_median",
+                        "step_ms_p95",
+                    ],
+                ),
+            )
+        )
     if ctime:
         sections.append(
             (

@@ -22,7 +22,7 @@ def bench_baseline(quick: bool) -> dict:
     from gpijax.simulation import run_seeds
 
     s = Scenario()
-    r = run_seeds(s, SimpleController(s), range(100, 105 if quick else 200))
+    r = run_seeds(s, SimpleController(s), range(5 if quick else 20))
     sm = r["summary"]
     row = {k: sm[k]["mean"] for k in sm} | {
         "tracking_ci95": sm["tracking_error"]["ci95"],

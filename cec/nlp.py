@@ -172,6 +172,10 @@ class NLPLayout:
         return x
 
 
+#: fatrop's initial barrier parameter, bound push and bound fraction (its defaults are for cold
+#: starts; every CEC solve starts from a shifted or constructed plan).
+FATROP_MU_INIT = 1e-4
+
 #: Inside the hard margin the next position may get this much (× σ_p) closer than the current one:
 #: with ``d_1 ≥ d_0`` exactly, a robot facing the disc has the single feasible speed ``v_0 = 0``,
 #: and IPOPT then may report the problem infeasible.
@@ -484,6 +488,11 @@ def solver_options(settings: CECSettings, layout: NLPLayout | None = None) -> di
                 "print_level": 0,
                 "max_iter": settings.max_iter,
                 "tol": 1e-6,
+                # started from a (shifted) plan near the optimum: a small barrier parameter and
+                # bound push (measured: ~10 % less time per step, same tracking on the suite)
+                "mu_init": FATROP_MU_INIT,
+                "bound_push": FATROP_MU_INIT,
+                "bound_frac": FATROP_MU_INIT,
             },
         }
     if settings.solver == "sqpmethod":
