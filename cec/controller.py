@@ -78,6 +78,7 @@ class CECController:
     def reset(self) -> None:
         self.failures = 0
         self.rescues = 0
+        self.escapes = 0
         self.stopped_in_margin = 0
         self.steps = 0
         self.iterations: list[int] = []
@@ -134,6 +135,36 @@ class CECController:
             e = e + np.array(d)
             out.append(e)
         return np.array(out).reshape(-1, 3)
+
+    def _parked_beside(self, state, x, stats) -> int | None:
+        """The disc whose first-step margin the robot is inside while the plan's first speed is
+        below :data:`STOPPED_SPEED` (``None`` if not parked, or the solve failed)."""
+        if not self._ok(x, stats) or self.layout.split(x)[0][0, 0] >= STOPPED_SPEED:
+            return None
+        s = np.asarray(state, dtype=float)
+        for j, (cx, cy, rad) in enumerate(self.scenario.world.obstacles):
+            if np.hypot(s[0] - cx, s[1] - cy) - rad < self.margins[0]:
+                return j
+        return None
+
+    def escape_guess(self, k: int, state, j: int, side: float) -> np.ndarray:
+        """A guess that leaves disc ``j``: turn (at most ``ω_max``) to the heading along the disc
+        (tangent ``side = +1`` counter-clockwise, ``-1`` clockwise, tilted 30° outwards), then
+        drive on at half the top speed; errors predicted, slacks feasible."""
+        s = np.asarray(state, dtype=float)
+        rb, dt, N = self.scenario.robot, self.scenario.robot.dt, self.settings.horizon
+        cx, cy, _ = self.scenario.world.obstacles[j]
+        out = np.arctan2(s[1] - cy, s[0] - cx)
+        goal = out + side * np.deg2rad(60.0)  # tangent (90°) tilted 30° outwards
+        u, th = np.zeros((N, 2)), float(s[2])
+        for i in range(N):
+            turn = float(wrap_angle(goal - th))
+            u[i, 1] = np.clip(turn / dt, rb.w_min, rb.w_max)
+            u[i, 0] = rb.v_min if abs(turn) > 0.5 else 0.5 * (rb.v_min + rb.v_max)
+            th += dt * u[i, 1]
+        e0 = tracking_error(s, self.ref[k % self.T])
+        e = self.predict(k, e0, u)
+        return self.layout.pack(u, e, self.feasible_slacks(k, e), e0)
 
     def stop_guess(self, k: int, state) -> np.ndarray:
         """The plan that brakes to ``v_min`` and stops turning, with its predicted errors and
@@ -286,6 +317,19 @@ class CECController:
                     not np.isfinite(best) or f < best - self.settings.detour_hysteresis * abs(best)
                 ):
                     x, stats, best = xs, st, f
+        j = self._parked_beside(state, x, stats) if self.settings.escape else None
+        if j is not None:
+            # parked inside a disc's first-step margin: noise pushes a stopped robot in and it
+            # cannot back away, so also solve from guesses that turn along the disc and leave
+            best = self._objective(x, stats)
+            for side in (1.0, -1.0):
+                xs, st = self.solve(k, state, x0=self.escape_guess(k, state, j, side))
+                if "iter_count" in st:
+                    iters = max(iters, 0) + int(st["iter_count"])
+                f = self._objective(xs, st)
+                if f < best:
+                    x, stats, best = xs, st, f
+            self.escapes += 1
         if not self._ok(x, stats) and self.settings.rescue and self.settings.solver != "ipopt":
             self.rescues += 1  # the step's solves failed: IPOPT from the stopping plan, then
             for guess in (self.stop_guess(k, state), None):  # from the warm start
@@ -359,6 +403,7 @@ class CECController:
         return {
             "solver_failures": int(self.failures),
             "solver_rescues": int(self.rescues),
+            "escapes": int(self.escapes),
             "stopped_in_margin": int(self.stopped_in_margin),
             "solver_iter_mean": float(np.mean(it)) if it else 0.0,
         }

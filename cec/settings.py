@@ -73,6 +73,9 @@ class CECSettings:
         rescue: when every solve of a step fails (fatrop or sqpmethod), solve once more with IPOPT
             from the stopping plan (:meth:`cec.CECController.stop_guess`, feasible where
             ``v_min = 0``) before falling back to the old plan (counted: ``solver_rescues``).
+        escape: when the plan parks the robot inside a disc's first-step margin (first speed below
+            ``STOPPED_SPEED``), also solve from two guesses that turn along the disc and leave
+            (:meth:`cec.CECController.escape_guess`) and apply the cheapest plan (``escapes``).
         warm_start: start each solve from the previous solution shifted by one step.
     """
 
@@ -99,6 +102,7 @@ class CECSettings:
     codegen: bool | None = None
     max_iter: int = 100
     rescue: bool = True
+    escape: bool = True
     warm_start: bool = True
 
     @classmethod

@@ -82,7 +82,7 @@ def main(argv=None) -> int:
         "step_ms_p95",
     )
     lines = [
-        f"Reference scenario, {args.seeds} seeds (mean ± 95 % CI); GPI {args.res}, CEC N=10 IPOPT",
+        f"Reference scenario, {args.seeds} seeds (mean ± 95 % CI); GPI {args.res}, CEC N=10 fatrop",
         "",
         "| controller | " + " | ".join(cols) + " | max collisions/run |",
         "|---|" + "---|" * (len(cols) + 1),
