@@ -6,8 +6,11 @@ of the disc(s) and applies the cheapest plan (:meth:`CECController.detour_guess`
 :mod:`cec.nlp`): a disc centred on the path is a symmetric local minimum that a warm start alone
 never leaves. (``detour_recheck=True``: also solve the other side's guess when the plan has chosen.)
 
-Rescue: when every solve of a step fails, IPOPT solves the same NLP from the stopping plan
-(:meth:`CECController.stop_guess`, feasible), then from the warm start (``solver_rescues``).
+Escape: when the plan parks the robot inside a disc's first-step margin, it also solves from two
+guesses that turn along the disc and leave (:meth:`CECController.escape_guess`; ``escapes``):
+with the reference already beyond the disc no detour is triggered, and a parked robot is pushed in
+by noise. Rescue: when every solve of a step fails, IPOPT solves the same NLP from the stopping
+plan (:meth:`CECController.stop_guess`, feasible), then from the warm start (``solver_rescues``).
 
 Robust closed loop: when the solver fails or stops at its iteration limit, the controller returns
 the next control of the previous plan (shifted by one step), else a safe stop ``(v_min, 0)``,

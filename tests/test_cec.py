@@ -468,3 +468,26 @@ def test_stop_guess_is_feasible_for_the_hard_rows(scenario):
         g = np.asarray(ctrl.solver.get_function("nlp_g")(x, ctrl.parameters(k, e0))).ravel()
         lbg, ubg = stage_bounds(ctrl.bounds, ctrl.layout, scenario, ctrl.settings, state)
         assert np.all(g >= lbg - 1e-9) and np.all(g <= ubg + 1e-9)
+
+
+def _parked_run(escape: bool):
+    """Noise-free from a state parked 7 cm from a disc of narrow-passage, the reference already
+    beyond it (the state where seed 160 of the reporting seeds parked until noise pushed it in)."""
+    from gpijax.dynamics import unicycle_step
+
+    s = load_scenario("narrow-passage")
+    ctrl = CECController(s, CECSettings(escape=escape))
+    x, speeds = np.array([-1.918, -0.994, -0.692]), []
+    for k in range(170, 180):
+        u = np.array(ctrl.control(k, x))
+        speeds.append(u[0])
+        x = unicycle_step(x, u, s.robot.dt)
+    return ctrl, np.array(speeds)
+
+
+def test_escape_leaves_a_parked_stop_beside_a_disc():
+    still, v_still = _parked_run(escape=False)
+    moved, v_moved = _parked_run(escape=True)
+    assert still.settings.escape is False and np.all(v_still[:5] < STOPPED_SPEED)  # parked
+    assert moved.escapes >= 1 and v_moved[2] > 0.5  # drives away by the third step
+    assert moved.stopped_in_margin < still.stopped_in_margin
