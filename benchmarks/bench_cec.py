@@ -9,8 +9,8 @@
   and ``sqpmethod`` with ``qrqp`` (one seed, 30 iterations: its failing solves take seconds).
 - ``tracking``: default scenario, seeds 100..199 (quick: 100..104): the default, the other
   solvers, plain horizons N = 3, 5, 10, 20 against the hybrid (GPI terminal value, N = 3, 5),
-  the 0.1.0 table terminal and the 0.1.0 margin scheme; with the deterministic floor and the
-  ratio to it.
+  the 0.1.0 table terminal (seeds 100..109 only: ~80 ms a step) and the 0.1.0 margin scheme;
+  with the deterministic floor and the ratio to it.
 
 Prints a table per section and writes ``benchmarks/results/cec_<section>.json``.
 """
@@ -150,20 +150,22 @@ def bench_tracking(quick: bool) -> dict:
             ("hybrid", CECSettings(horizon=3, terminal="gpi")),
             ("hybrid", CECSettings(horizon=10, terminal="gpi")),
             ("no terminal", CECSettings(horizon=5, terminal="none")),
-            ("table terminal (0.1.0)", CECSettings(horizon=5, terminal="gpi-table")),
+            # the 0.1.0 terminal: most solves hit the iteration limit (~80 ms a step): 10 seeds
+            ("table terminal (0.1.0)", CECSettings(horizon=5, terminal="gpi-table"), 10),
             ("0.1.0 margin scheme", CECSettings.legacy()),
         ]
     floor = _floor(s)
     table_policy = None
     rows = []
-    for label, st in configs:
+    for label, st, *few in configs:
         policy = None
+        run = seeds[: few[0]] if few else seeds
         if st.terminal == "gpi-table":
             if table_policy is None:
                 _, table_policy = solve_cached(s, SolverSettings())
             policy = table_policy
         ctrl = CECController(s, st, policy_file=policy)
-        r = run_seeds(s, ctrl, seeds)
+        r = run_seeds(s, ctrl, run)
         row = {
             "config": label,
             "solver": st.solver,
