@@ -334,8 +334,14 @@ def write_report() -> Path:
                         "solver_rescues",
                         "step_ms_median",
                         "step_ms_p95",
+                        "terminal_fit_rms",
+                        "terminal_fit_max_rel",
                     ],
-                ),
+                )
+                + "\n\n`terminal_fit_rms`, `terminal_fit_max_rel`: how well the hybrid's smooth basis fits"
+                " the obstacle-free GPI value (weighted RMS; largest error within 0.5 m of the"
+                " reference over the value's range there). Step times of this table were taken"
+                " beside other work; the next section measures alone.",
             )
         )
     if ctime:
