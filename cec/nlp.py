@@ -1,10 +1,12 @@
 r"""The receding-horizon NLP on the error dynamics (seed eq. 20-24), built once with CasADi.
 
-Decision variables (stage-major, so a warm start is a shift): the controls ``U = (u_0..u_{N-1})``,
-with multiple shooting also the errors ``E = (e_1..e_N)``, and slacks ``S`` (one per step and
-obstacle). Parameters: the current error ``e_0``, the reference positions ``r_0..r_N``, headings
-``α_0..α_{N-1}``, wrapped heading increments ``Δα_k = wrap(α_{k+1} - α_k)`` and (for the ``gpi``
-terminal cost) the time slice of the value function.
+Decision variables: the controls ``U = (u_0..u_{N-1})``, with multiple shooting also the errors
+``E = (e_1..e_N)``, and slacks ``S`` (one per step and obstacle), ordered stage by stage (the
+``stages`` layout, which fatrop needs; ``e_0`` is then a variable fixed by its bounds) or in blocks
+(the 0.1.0 order); see :class:`NLPLayout`. Parameters: the current error ``e_0`` (used in
+``blocks``), the reference positions ``r_0..r_N``, headings ``α_0..α_{N-1}``, wrapped heading
+increments ``Δα_k = wrap(α_{k+1} - α_k)``, the time slice ``t = (k + N) mod T`` of the terminal
+value and (``terminal="gpi"``) that slice's fitted coefficients (:mod:`cec.terminal`).
 
 .. math::
 
@@ -24,7 +26,8 @@ linear in the error far out, so it pulls small errors to zero much harder than t
 is ``q_n / ε``; the default ``ε = 0.1`` m, about two steps' noise, because ``ε = 0.01`` made
 the NLP stiff: more IPOPT failures and iterations, and no better tracking). ``CECSettings.norm_weight`` replaces ``q_n`` for the CEC only (``None``: the
 scenario's). ``V_f`` is ``0`` (``terminal="none"``), ``terminal_weight · ℓ_e(e_N)``
-(``"quadratic"``) or the GPI value function (``"gpi"``).
+(``"quadratic"``), the smooth fit of the obstacle-free GPI value (``"gpi"``, the hybrid) or a policy
+file's value table, multilinear (``"gpi-table"``).
 
 subject to ``e_{k+1} = g(e_k, u_k)`` (seed eq. 5-6, noise-free), ``u_lb ≤ u_k ≤ u_ub`` and, for
 k = 1..N, with ``p_k = ē_k + r_k`` the predicted position and ``c_j, r_j`` the discs:
