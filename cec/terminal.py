@@ -15,10 +15,8 @@ a poor NLP cost (IPOPT stalled on ~225 of 240 steps with it). So the terminal co
 
   (``ρ``: the pseudo-Huber norm of the stage cost, so the fit grows linearly far out as the
   value does). The weights ``1 / (1 + ‖e_p‖² / w²)`` favour small errors, where plans end. The
-  quadratic form of ``(e_x, e_y)`` is made positive definite (eigenvalues clipped from below, the
-  other coefficients refitted), so the fit is bounded below and the NLP cannot exploit it far out.
-  (Clipping the form of ``(e_x, e_y, s)`` instead, which boundedness does not need, clipped 92 of
-  the default scenario's 100 slices and left a weighted RMS error of 119 against 37 now.)
+  quadratic form of ``(e_x, e_y, s)`` is made positive definite (eigenvalues clipped from below),
+  so the fit is bounded below and the NLP cannot exploit it far out.
 
 The NLP gets the slice's coefficients ``θ_t`` (``t = (k + N) mod T``) as parameters, so one NLP
 serves every step. :class:`TerminalFit` reports how well the basis fits (weighted RMS and the
@@ -47,7 +45,7 @@ FEATURES = ("1", "ex", "ey", "s", "c", "ex2", "ey2", "exey", "exs", "eys", "s2",
 RHO_EPS = 0.1
 #: Width w (m) of the fit's weights ``1 / (1 + ‖e_p‖² / w²)``.
 WEIGHT_WIDTH = 0.5
-#: Smallest eigenvalue of the fitted position form, relative to its largest.
+#: Smallest eigenvalue of the fitted quadratic form, relative to its largest.
 MIN_CURVATURE = 1e-3
 
 
@@ -76,28 +74,25 @@ class TerminalFit:
         return phi @ self.coeffs[t % len(self.coeffs)]
 
 
-def _fit_slice(phi: np.ndarray, sw: np.ndarray, vt: np.ndarray) -> tuple[np.ndarray, bool]:
-    """Weighted least squares of one slice, its position block made positive definite.
-
-    The fit is bounded below iff the quadratic form of ``(e_x, e_y)`` is positive definite (every
-    other term is bounded, or grows at most linearly in ``e_p``: ``s``, ``c`` and ``s²`` are
-    bounded, ``e_x s``, ``e_y s`` and ``ρ`` linear). Where the free fit's form is not, its
-    eigenvalues are clipped from below and the other coefficients refitted with it fixed.
-    """
+def _make_definite(theta: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Clip the eigenvalues of the quadratic form of ``(e_x, e_y, s)`` from below."""
     i = {name: FEATURES.index(name) for name in FEATURES}
-    theta = np.linalg.lstsq(phi * sw[:, None], vt * sw, rcond=None)[0]
-    q = np.array([[theta[i["ex2"]], theta[i["exey"]] / 2], [theta[i["exey"]] / 2, theta[i["ey2"]]]])
+    q = np.array(
+        [
+            [theta[i["ex2"]], theta[i["exey"]] / 2, theta[i["exs"]] / 2],
+            [theta[i["exey"]] / 2, theta[i["ey2"]], theta[i["eys"]] / 2],
+            [theta[i["exs"]] / 2, theta[i["eys"]] / 2, theta[i["s2"]]],
+        ]
+    )
     w, v = np.linalg.eigh(q)
     floor = MIN_CURVATURE * max(float(np.abs(w).max()), 1e-12)
     if w.min() >= floor:
         return theta, False
     q = (v * np.maximum(w, floor)) @ v.T
-    quad = [i["ex2"], i["ey2"], i["exey"]]
-    theta[quad] = q[0, 0], q[1, 1], 2 * q[0, 1]
-    rest = [k for k in range(len(FEATURES)) if k not in quad]
-    fixed = phi[:, quad] @ theta[quad]
-    theta[rest] = np.linalg.lstsq(phi[:, rest] * sw[:, None], (vt - fixed) * sw, rcond=None)[0]
-    return theta, True
+    out = theta.copy()
+    out[i["ex2"]], out[i["ey2"]], out[i["s2"]] = q[0, 0], q[1, 1], q[2, 2]
+    out[i["exey"]], out[i["exs"]], out[i["eys"]] = 2 * q[0, 1], 2 * q[0, 2], 2 * q[1, 2]
+    return out, True
 
 
 def fit_value(value: np.ndarray, grid) -> TerminalFit:
@@ -109,7 +104,8 @@ def fit_value(value: np.ndarray, grid) -> TerminalFit:
     sw = np.sqrt(w)
     coeffs, sq, rel, clipped = [], 0.0, 0.0, 0
     for vt in np.asarray(value, dtype=float).reshape(len(value), -1):
-        theta, was = _fit_slice(phi, sw, vt)
+        theta = np.linalg.lstsq(phi * sw[:, None], vt * sw, rcond=None)[0]
+        theta, was = _make_definite(theta)
         clipped += was
         err = phi @ theta - vt
         sq += float(np.sum(w * err**2) / np.sum(w))
