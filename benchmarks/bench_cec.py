@@ -22,6 +22,25 @@ import numpy as np
 from benchmarks.common import section_main, table, tracking_fields
 
 SECTIONS = ("timing", "tracking")
+#: Columns of the tracking table (printed here and in RESULTS.md).
+TRACKING_COLUMNS = [
+    "config",
+    "solver",
+    "horizon",
+    "terminal",
+    "tracking_error",
+    "tracking_ci95",
+    "ratio",
+    "starter_error",
+    "max_collision_steps",
+    "min_clearance",
+    "solver_failures",
+    "solver_rescues",
+    "step_ms_median",
+    "step_ms_p95",
+    "terminal_fit_rms",
+    "terminal_fit_max_rel",
+]
 
 
 class _Counted:
@@ -187,23 +206,7 @@ def bench_tracking(quick: bool) -> dict:
             f"{row['max_collision_steps']}  {row['step_ms_median']:.2f} ms/step",
             flush=True,
         )
-    cols = [
-        "config",
-        "solver",
-        "horizon",
-        "terminal",
-        "tracking_error",
-        "tracking_ci95",
-        "ratio",
-        "starter_error",
-        "max_collision_steps",
-        "min_clearance",
-        "solver_failures",
-        "solver_rescues",
-        "step_ms_median",
-        "step_ms_p95",
-    ]
-    print(table(rows, cols))
+    print(table(rows, TRACKING_COLUMNS))
     return {"seeds": [seeds.start, seeds.stop - 1], "floor": floor, "tracking": rows}
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from benchmarks.bench_cec import TRACKING_COLUMNS
 from benchmarks.bench_tools import FLOOR_COLUMNS
 from benchmarks.common import RESULTS, table
 
@@ -318,26 +319,7 @@ def write_report() -> Path:
             (
                 f"CEC variants on the default scenario (seeds {seeds[0]}..{seeds[-1]}; floor"
                 f" {ctrack.get('floor', float('nan')):.1f})" + _tag(qctr),
-                table(
-                    ctrack["tracking"],
-                    [
-                        "config",
-                        "solver",
-                        "horizon",
-                        "terminal",
-                        "tracking_error",
-                        "tracking_ci95",
-                        "ratio",
-                        "max_collision_steps",
-                        "min_clearance",
-                        "solver_failures",
-                        "solver_rescues",
-                        "step_ms_median",
-                        "step_ms_p95",
-                        "terminal_fit_rms",
-                        "terminal_fit_max_rel",
-                    ],
-                )
+                table(ctrack["tracking"], TRACKING_COLUMNS)
                 + "\n\n`terminal_fit_rms`, `terminal_fit_max_rel`: how well the hybrid's smooth basis fits"
                 " the obstacle-free GPI value (weighted RMS; largest error within 0.5 m of the"
                 " reference over the value's range there). Step times of this table were taken"

@@ -244,7 +244,7 @@ class CECController:
         # track the points with the unicycle: speed along the heading, turn towards the next
         # point; the errors are the NLP's own prediction of these controls (zero gaps)
         e0 = tracking_error(s, ref[0])
-        e, u = e0.copy(), np.zeros((N, 2))
+        e, u, E = e0.copy(), np.zeros((N, 2)), np.zeros((N, 3))
         for i in range(N):
             p, th = e[:2] + ref[i, :2], e[2] + ref[i, 2]
             d = pts[i] - p
@@ -253,10 +253,9 @@ class CECController:
             aim = pts[i + 1] - nxt if i + 1 < N else d
             turn = wrap_angle(np.arctan2(aim[1], aim[0]) - th)
             u[i, 1] = np.clip(turn / dt, rb.w_min, rb.w_max)
-            e = self.predict(k + i, e, u[i : i + 1])[0]
-        E = self.predict(k, e0, u) if self.layout.multiple_shooting else None
-        slacks = self.feasible_slacks(k, E if E is not None else self.predict(k, e0, u))
-        return self.layout.pack(u, E, slacks, e0)
+            e = E[i] = self.predict(k + i, e, u[i : i + 1])[0]
+        slacks = self.feasible_slacks(k, E)
+        return self.layout.pack(u, E if self.layout.multiple_shooting else None, slacks, e0)
 
     def solve(self, k: int, state, x0=None, rescue: bool = False) -> tuple[np.ndarray, dict]:
         """Solve the NLP of step ``k`` at ``state``: returns ``(decision vector, stats)``.
