@@ -146,14 +146,6 @@ class NLPLayout:
     equality: np.ndarray | None = None
     compiled: bool = False
 
-    @property
-    def n_u(self) -> int:
-        return 2 * self.N
-
-    @property
-    def n_s(self) -> int:
-        return self.n_obs * self.N
-
     def split(self, x: np.ndarray):
         """``(U (N, 2), E (N, 3) or None, S (N, n_obs))`` from a decision vector."""
         x = np.asarray(x, dtype=float).ravel()
