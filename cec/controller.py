@@ -90,6 +90,7 @@ class CECController:
         self._lam_g = None
         self.last_stats: dict = {}
         self._step_key, self._step_data = None, None
+        self._last_detour: int | None = None
 
     # ------------------------------------------------------------------ helpers
     def parameters(self, k: int, e0: np.ndarray) -> np.ndarray:
@@ -310,6 +311,11 @@ class CECController:
             sides = [sd for sd in (1.0, -1.0) if sd != taken]
             if taken and not self.settings.detour_recheck:
                 sides = []  # the plan passes every disc on one side: keep it
+            last = self._last_detour
+            if np.isfinite(best) and last is not None and k - last < self.settings.detour_period:
+                sides = []  # undecided, but the detours were solved a few steps ago
+            if sides:
+                self._last_detour = k
             for side in sides:
                 xs, st = self.solve(k, state, x0=self.detour_guess(k, state, side))
                 if "iter_count" in st:  # -1 stays "unknown" only if no solve reported a count

@@ -61,6 +61,8 @@ class CECSettings:
         detour_recheck: also solve from the other side's guess when the warm-started plan already
             passes every crossed disc clearly on one side (False: detour solves only while the plan
             has not chosen a side, or its solve failed).
+        detour_period: run the detour solves of undecided steps at most every this many steps
+            (1: every undecided step).
         detour_hysteresis: a detour plan replaces the warm-started one only if its cost is lower
             by this fraction (no chattering between two near-equal sides).
         shooting: ``multiple`` (errors are decision variables) or ``single`` (``blocks`` layout only).
@@ -96,6 +98,7 @@ class CECSettings:
     detour: bool = True
     detour_hysteresis: float = 0.01
     detour_recheck: bool = False
+    detour_period: int = 4
     norm_eps: float = 0.1
     shooting: str = "multiple"
     layout: str = "stages"
@@ -172,5 +175,8 @@ class CECSettings:
             raise GpijaxError(
                 f"terminal_res must be three integers >= 3 (n_x, n_y, n_θ), got {self.terminal_res}"
             )
+        period = self.detour_period
+        if isinstance(period, bool) or not isinstance(period, int) or period < 1:
+            raise GpijaxError(f"detour_period must be an integer >= 1, got {self.detour_period}")
         if self.max_iter < 1:
             raise GpijaxError(f"max_iter must be at least 1, got {self.max_iter}")

@@ -246,6 +246,8 @@ def test_failed_solve_does_not_replay_a_plan_into_a_disc(scenario, monkeypatch):
         {"norm_weight": -1.0},
         {"norm_eps": 0.0},
         {"detour_hysteresis": -0.1},
+        {"detour_period": 0},
+        {"detour_period": 2.5},
     ],
 )
 def test_new_settings_are_validated(kw):
@@ -311,6 +313,33 @@ def test_disc_centred_on_a_straight_reference_is_passed():
     x = ep.states[:, 0]
     assert x[k_cross + st.horizon] > 0.25 + 0.1  # past the disc
     assert abs(ep.states[k_cross + st.horizon, 1]) < 0.3  # and back near the line
+
+
+def _detour_steps(s, settings, n_steps: int) -> list[int]:
+    """The steps of a noise-free run at which the controller solved detour guesses."""
+    ctrl = CECController(s, settings)
+    steps, solve = [], ctrl.solve
+
+    def counted(k, state, x0=None, rescue=False):
+        if x0 is not None and not rescue and (not steps or steps[-1] != k):
+            steps.append(k)
+        return solve(k, state, x0=x0, rescue=rescue)
+
+    ctrl.solve = counted
+    ep = simulate(s, ctrl, noise=False, steps=n_steps)
+    assert ep.scores["collision_steps"] == 0
+    return steps
+
+
+def test_detour_period_spaces_the_detour_solves():
+    """Undecided steps come in runs (the default scenario's first disc: steps 44..47); with
+    ``detour_period = P`` the detour solves are at least P steps apart, and P = 1 solves them
+    at consecutive undecided steps."""
+    s = Scenario()
+    every = _detour_steps(s, CECSettings(detour_period=1), 62)
+    assert len(every) >= 2 and np.any(np.diff(every) == 1)
+    spaced = _detour_steps(s, CECSettings(detour_period=4), 62)
+    assert spaced and np.all(np.diff(spaced) >= 4) and len(spaced) < len(every)
 
 
 def test_detour_guess_goes_round_the_disc_on_the_chosen_side():
