@@ -2,10 +2,11 @@
 
     python -m benchmarks.bench_cec [--quick] [--only timing,tracking]
 
-- ``timing``: default scenario, seeds 100..102 (quick: 100), every step timed by the simulator:
+- ``timing``: default scenario, seeds 100..104 (quick: 100), every step timed by the simulator:
   median, p95, p99 and max per step, the share of steps that also solve detour plans and the
   median of the one-solve steps, iterations, solver failures and IPOPT rescues; fatrop and IPOPT
-  at N = 5, 10, 20, both also interpreted (``codegen=False``), IPOPT on the 0.1.0 block layout,
+  at N = 5, 10, 20, detour solves at every undecided step (``detour_period=1``, the behaviour
+  before 2026-12-18), both solvers interpreted (``codegen=False``), IPOPT on the 0.1.0 block layout,
   and ``sqpmethod`` with ``qrqp`` (one seed, 30 iterations: its failing solves take seconds).
 - ``tracking``: default scenario, seeds 100..199 (quick: 100..104): the default, the other
   solvers, plain horizons N = 3, 5, 10, 20 against the hybrid (GPI terminal value, N = 3, 5),
@@ -130,6 +131,7 @@ def bench_timing(quick: bool) -> dict:
                 configs.append((solver, CECSettings(solver=solver, horizon=N), seeds))
     if not quick:
         configs += [
+            ("detours every undecided step", CECSettings(detour_period=1), seeds),
             ("fatrop interpreted", CECSettings(codegen=False), seeds),
             ("ipopt interpreted", CECSettings(solver="ipopt", codegen=False), seeds),
             ("ipopt, 0.1.0 block layout", CECSettings(solver="ipopt", layout="blocks"), seeds),

@@ -44,6 +44,7 @@ CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "ipopt": ([], {"solver": "ipopt"}),
     "margins 0.14 + 1.5 σ_k (2026-12-14)": ([], {"margin": 0.14, "tightening": 1.5}),
     "detour recheck (2026-12-14)": ([], {"detour_recheck": True}),
+    "detour_period 1 (previous default)": ([], {"detour_period": 1}),
     "hybrid N=5 (GPI terminal)": ([], {"horizon": 5, "terminal": "gpi"}),
     "qn=0 (0.1.0 cost)": (OLD_COST, {}),
     "no detour": ([], {"detour": False}),
