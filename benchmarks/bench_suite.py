@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import RESULTS, section_main, table
+from benchmarks.common import RESULTS, machine, section_main, table
 
 SECTIONS = ("choose_gpi", "choose_cec", "report")
 FLOOR_MARGIN = 0.1  # the GPI solve's obstacle margin: plans may pass obstacles at 0.1 m
@@ -206,22 +206,33 @@ def bench_report(quick: bool) -> dict:
         {} if only == "gpi" else {"default": CEC_VARIANTS["default"]},
         baseline=not only,
     )
+    today = machine()["date"]
+    # when each controller's rows were run: all now, or (a merge) the re-run one now and the
+    # others as the previous report recorded them
+    provenance = {"gpi": today, "cec": today, "baseline": today}
     extra = {}
     if only:
         old = json.loads((RESULTS / f"suite_report{'_quick' if quick else ''}.json").read_text())
         kept = [r for r in old["rows"] if not r["controller"].startswith(only)]
         order = {name: i for i, name in enumerate(dict.fromkeys(r["scenario"] for r in rows))}
         rows = sorted(rows + kept, key=lambda r: order.get(r["scenario"], len(order)))
-        others = "CEC and baseline" if only == "gpi" else "GPI and baseline"
-        extra["merged"] = (
-            f"{only.upper()} rows re-run on {time.strftime('%Y-%m-%d')}; {others} rows from the"
-            f" run of {old.get('machine', {}).get('date', 'the previous report')}"
-            + (f" ({old['merged']})" if old.get("merged") else "")
+        before = old.get("provenance") or {}
+        for key in provenance:
+            if key != only:
+                provenance[key] = before.get(key, old.get("machine", {}).get("date", "unknown"))
+        extra["merged"] = "; ".join(
+            f"{key.upper()} rows run {provenance[key]}" for key in provenance
         )
     print(table(rows, COLUMNS))
     summary = summarize_variants(rows)
     print(table(summary, list(summary[0])))
-    return {"seeds": list(_seeds("report", quick)), "rows": rows, "summary": summary, **extra}
+    return {
+        "seeds": list(_seeds("report", quick)),
+        "rows": rows,
+        "summary": summary,
+        "provenance": provenance,
+        **extra,
+    }
 
 
 def main(argv=None) -> int:

@@ -312,7 +312,11 @@ class CECController:
             if taken and not self.settings.detour_recheck:
                 sides = []  # the plan passes every disc on one side: keep it
             last = self._last_detour
-            if np.isfinite(best) and last is not None and k - last < self.settings.detour_period:
+            if (
+                np.isfinite(best)
+                and last is not None
+                and k - last < self.settings.effective_detour_period
+            ):
                 sides = []  # undecided, but the detours were solved a few steps ago
             if sides:
                 self._last_detour = k

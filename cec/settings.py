@@ -10,6 +10,10 @@ from gpijax.errors import GpijaxError
 SOLVERS = ("ipopt", "fatrop", "sqpmethod")
 LAYOUTS = ("stages", "blocks")
 TERMINALS = ("none", "quadratic", "gpi", "gpi-table")
+#: Steps a plan needs to go round a disc: an undecided detour may wait the rest of the horizon.
+#: Measured on the suite (seeds 0..19): at N = 10 periods 2..6 track alike, at N = 5 already 2
+#: is worse (mean ratio to floor 2.338 against 2.215).
+DETOUR_LEAD = 6
 
 
 @dataclass(frozen=True)
@@ -62,7 +66,9 @@ class CECSettings:
             passes every crossed disc clearly on one side (False: detour solves only while the plan
             has not chosen a side, or its solve failed).
         detour_period: run the detour solves of undecided steps at most every this many steps
-            (1: every undecided step).
+            (1: every undecided step); ``None`` (default): ``max(1, N − DETOUR_LEAD)``
+            (:attr:`effective_detour_period`), so a decision left open still leaves the plan
+            ``DETOUR_LEAD`` = 6 steps to go round the disc (4 at N = 10, every step at N ≤ 7).
         detour_hysteresis: a detour plan replaces the warm-started one only if its cost is lower
             by this fraction (no chattering between two near-equal sides).
         shooting: ``multiple`` (errors are decision variables) or ``single`` (``blocks`` layout only).
@@ -98,7 +104,7 @@ class CECSettings:
     detour: bool = True
     detour_hysteresis: float = 0.01
     detour_recheck: bool = False
-    detour_period: int = 4
+    detour_period: int | None = None
     norm_eps: float = 0.1
     shooting: str = "multiple"
     layout: str = "stages"
@@ -107,6 +113,13 @@ class CECSettings:
     rescue: bool = True
     escape: bool = True
     warm_start: bool = True
+
+    @property
+    def effective_detour_period(self) -> int:
+        """``detour_period``, or its default ``max(1, N − DETOUR_LEAD)``."""
+        if self.detour_period is not None:
+            return self.detour_period
+        return max(1, self.horizon - DETOUR_LEAD)
 
     @classmethod
     def legacy(cls, **overrides) -> CECSettings:
@@ -176,7 +189,9 @@ class CECSettings:
                 f"terminal_res must be three integers >= 3 (n_x, n_y, n_θ), got {self.terminal_res}"
             )
         period = self.detour_period
-        if isinstance(period, bool) or not isinstance(period, int) or period < 1:
+        if period is not None and (
+            isinstance(period, bool) or not isinstance(period, int) or period < 1
+        ):
             raise GpijaxError(f"detour_period must be an integer >= 1, got {self.detour_period}")
         if self.max_iter < 1:
             raise GpijaxError(f"max_iter must be at least 1, got {self.max_iter}")

@@ -342,6 +342,15 @@ def test_detour_period_spaces_the_detour_solves():
     assert spaced and np.all(np.diff(spaced) >= 4) and len(spaced) < len(every)
 
 
+def test_default_detour_period_leaves_the_lead_of_the_horizon():
+    from cec.settings import DETOUR_LEAD
+
+    assert CECSettings(horizon=10).effective_detour_period == 10 - DETOUR_LEAD == 4
+    assert CECSettings(horizon=5).effective_detour_period == 1
+    assert CECSettings(horizon=20).effective_detour_period == 20 - DETOUR_LEAD
+    assert CECSettings(horizon=5, detour_period=3).effective_detour_period == 3
+
+
 def test_detour_guess_goes_round_the_disc_on_the_chosen_side():
     s = _straight_line_through_a_disc()
     ctrl = CECController(s, CECSettings())
