@@ -5,6 +5,9 @@ clearly pass every such disc on one side, it also solves the NLP from detour gue
 of the disc(s) and applies the cheapest plan (:meth:`CECController.detour_guess`; see
 :mod:`cec.nlp`): a disc centred on the path is a symmetric local minimum that a warm start alone
 never leaves. (``detour_recheck=True``: also solve the other side's guess when the plan has chosen.)
+An undecided plan gets its detour solves at most every ``detour_period`` steps (default
+``max(1, N − 6)``): in a run of undecided steps a detour rarely wins, and the decision can wait
+while the horizon still leaves room to go round the disc.
 
 Escape: when the plan parks the robot inside a disc's first-step margin, it also solves from two
 guesses that turn along the disc and leave (:meth:`CECController.escape_guess`; ``escapes``):
