@@ -55,6 +55,14 @@ from .terminal import gpi_terminal
 STOPPED_SPEED = 0.05
 
 
+def _add_iterations(iters: int, stats: dict) -> int:
+    """``iters`` plus the iterations a solve reported; ``-1`` ("unknown") stays so only while no
+    solve of the step has reported a count."""
+    if "iter_count" not in stats:
+        return iters
+    return max(iters, 0) + int(stats["iter_count"])
+
+
 class CECController:
     """Receding-horizon CEC on the error dynamics (see :mod:`cec.nlp`)."""
 
@@ -306,51 +314,35 @@ class CECController:
     def control(self, k: int, state) -> tuple[float, float]:
         self.steps += 1
         x, stats = self.solve(k, state)
-        iters = int(stats.get("iter_count", -1))
+        iters = _add_iterations(-1, stats)
         crossed = self.crossed_discs(k) if self.settings.detour else []
         if crossed:
-            best = self._objective(x, stats)
-            taken = self.plan_side(k, x, crossed) if np.isfinite(best) else 0.0
-            sides = [sd for sd in (1.0, -1.0) if sd != taken]
+            solved = np.isfinite(self._objective(x, stats))
+            taken = self.plan_side(k, x, crossed) if solved else 0.0
+            last = self._last_detour
             if taken and not self.settings.detour_recheck:
                 sides = []  # the plan passes every disc on one side: keep it
-            last = self._last_detour
-            if (
-                np.isfinite(best)
-                and last is not None
-                and k - last < self.settings.effective_detour_period
-            ):
+            elif solved and last is not None and k - last < self.settings.effective_detour_period:
                 sides = []  # undecided, but the detours were solved a few steps ago
-            if sides:
+            else:
+                sides = [sd for sd in (1.0, -1.0) if sd != taken]
                 self._last_detour = k
-            for side in sides:
-                xs, st = self.solve(k, state, x0=self.detour_guess(k, state, side))
-                if "iter_count" in st:  # -1 stays "unknown" only if no solve reported a count
-                    iters = max(iters, 0) + int(st["iter_count"])
-                f = self._objective(xs, st)
-                if f < best and (
-                    not np.isfinite(best) or f < best - self.settings.detour_hysteresis * abs(best)
-                ):
-                    x, stats, best = xs, st, f
+            guesses = (self.detour_guess(k, state, side) for side in sides)
+            x, stats, iters = self._best_of(
+                k, state, guesses, x, stats, iters, self.settings.detour_hysteresis
+            )
         j = self._parked_beside(state, x, stats) if self.settings.escape else None
         if j is not None:
             # parked inside a disc's first-step margin: noise pushes a stopped robot in and it
             # cannot back away, so also solve from guesses that turn along the disc and leave
-            best = self._objective(x, stats)
-            for side in (1.0, -1.0):
-                xs, st = self.solve(k, state, x0=self.escape_guess(k, state, j, side))
-                if "iter_count" in st:
-                    iters = max(iters, 0) + int(st["iter_count"])
-                f = self._objective(xs, st)
-                if f < best:
-                    x, stats, best = xs, st, f
+            guesses = (self.escape_guess(k, state, j, side) for side in (1.0, -1.0))
+            x, stats, iters = self._best_of(k, state, guesses, x, stats, iters)
             self.escapes += 1
         if not self._ok(x, stats) and self.settings.rescue and self.settings.solver != "ipopt":
             self.rescues += 1  # the step's solves failed: IPOPT from the stopping plan, then
             for guess in (self.stop_guess(k, state), None):  # from the warm start
                 x, stats = self.solve(k, state, x0=guess, rescue=True)
-                if "iter_count" in stats:
-                    iters = max(iters, 0) + int(stats["iter_count"])
+                iters = _add_iterations(iters, stats)
                 if self._ok(x, stats):
                     break
         self.last_stats = stats
@@ -377,6 +369,20 @@ class CECController:
         if v < STOPPED_SPEED and self._clearance(state) < self.margins[0]:
             self.stopped_in_margin += 1
         return v, w
+
+    def _best_of(self, k, state, guesses, x, stats, iters: int, hysteresis: float = 0.0):
+        """Solve step ``k`` from each of ``guesses`` and keep the cheapest successful plan: one
+        replaces the current ``(x, stats)`` if it succeeds where that failed, or costs less by
+        more than ``hysteresis · |cost|``. Returns ``(x, stats, iters)``, the solves'
+        iterations added to ``iters``."""
+        best = self._objective(x, stats)
+        for guess in guesses:
+            xs, st = self.solve(k, state, x0=guess)
+            iters = _add_iterations(iters, st)
+            f = self._objective(xs, st)
+            if f < best and (not np.isfinite(best) or f < best - hysteresis * abs(best)):
+                x, stats, best = xs, st, f
+        return x, stats, iters
 
     @staticmethod
     def _ok(x, stats) -> bool:
