@@ -12,6 +12,14 @@
   solvers, plain horizons N = 3, 5, 10, 20 against the hybrid (GPI terminal value, N = 3, 5),
   the 0.1.0 table terminal (seeds 100..109 only: ~80 ms a step) and the 0.1.0 margin scheme;
   with the deterministic floor and the ratio to it.
+- ``budget``: how low tracking can go on the default scenario under its noise, and where the CEC's
+  error goes. On the scenario and on its obstacle-free twin: the floor (at margins 0.1, 0.15 and
+  0.2 m), the floor hit by one step of noise at every step
+  (:func:`benchmarks.floor.with_one_step_of_noise`), the default CEC noise-free and under noise
+  (seeds 100..199; quick: 100..104). The twin measures what noise costs a real controller beyond
+  that one step (the *surcharge*: a unicycle corrects a sideways push only by turning); added to
+  the scenario's floor-plus-one-step it *estimates* (not bounds) the best tracking reachable with
+  that first-step margin.
 
 Prints a table per section and writes ``benchmarks/results/cec_<section>.json``.
 """
@@ -22,7 +30,9 @@ import numpy as np
 
 from benchmarks.common import section_main, table, tracking_fields
 
-SECTIONS = ("timing", "tracking")
+SECTIONS = ("timing", "tracking", "budget")
+#: Margins (m) of the deterministic floors in the noise budget.
+BUDGET_MARGINS = (0.1, 0.15, 0.2)
 #: Columns of the tracking table (printed here and in RESULTS.md).
 TRACKING_COLUMNS = [
     "config",
@@ -210,6 +220,80 @@ def bench_tracking(quick: bool) -> dict:
         )
     print(table(rows, TRACKING_COLUMNS))
     return {"seeds": [seeds.start, seeds.stop - 1], "floor": floor, "tracking": rows}
+
+
+#: Columns of the noise-budget table.
+BUDGET_COLUMNS = [
+    "scenario",
+    "margin",
+    "floor",
+    "floor_one_step_noise",
+    "surcharge",
+    "estimate",
+    "cec_noise_free",
+    "cec_tracking_error",
+    "cec_tracking_ci95",
+    "cec_max_collision_steps",
+]
+
+
+def bench_budget(quick: bool) -> dict:
+    import dataclasses
+
+    from benchmarks.floor import floor_cached, replay, step_errors, with_one_step_of_noise
+    from cec import CECController, CECSettings
+    from gpijax.scenario import Scenario
+    from gpijax.simulation import run_seeds, simulate
+
+    s = Scenario()
+    free = dataclasses.replace(s, world=dataclasses.replace(s.world, obstacles=()))
+    seeds = range(100, 105 if quick else 200)
+    noise = s.robot.noise_std
+
+    def floor_terms(scenario, margin):
+        fl = floor_cached(scenario, margin)
+        x, _, sc = replay(scenario, np.asarray(fl["controls"]))
+        return sc["tracking_error"], with_one_step_of_noise(step_errors(scenario, x), noise)
+
+    def cec(scenario):
+        ctrl = CECController(scenario, CECSettings())
+        clean = simulate(scenario, ctrl, noise=False).scores["tracking_error"]
+        return clean, tracking_fields(run_seeds(scenario, ctrl, seeds))
+
+    free_floor, free_one = floor_terms(free, BUDGET_MARGINS[-1])
+    free_clean, free_cec = cec(free)
+    surcharge = free_cec["tracking_error"] - free_one
+    clean, fields = cec(s)
+    rows = [
+        {
+            "scenario": "obstacle-free twin",
+            "margin": None,
+            "floor": free_floor,
+            "floor_one_step_noise": free_one,
+            "surcharge": surcharge,
+            "cec_noise_free": free_clean,
+            **{f"cec_{k}": v for k, v in free_cec.items()},
+        }
+    ]
+    for m in BUDGET_MARGINS:
+        fl, one = floor_terms(s, m)
+        rows.append(
+            {
+                "scenario": "default",
+                "margin": m,
+                "floor": fl,
+                "floor_one_step_noise": one,
+                "estimate": one + surcharge,
+                "cec_noise_free": clean,
+                **{f"cec_{k}": v for k, v in fields.items()},
+            }
+        )
+    print(table(rows, BUDGET_COLUMNS))
+    return {
+        "seeds": [seeds.start, seeds.stop - 1],
+        "noise_std": list(noise),
+        "budget": rows,
+    }
 
 
 def main(argv=None) -> int:

@@ -135,6 +135,36 @@ def replay(scenario: Scenario, controls: np.ndarray) -> tuple[np.ndarray, np.nda
     return x, u, score_episode(x, refs, scenario.world)
 
 
+def step_errors(scenario: Scenario, states: np.ndarray) -> np.ndarray:
+    """``(K, 3)`` errors ``(p_k - r_k, wrap(θ_k - α_k))`` of the states after each step k = 1..K."""
+    K = len(states) - 1
+    d = np.asarray(states[1:], dtype=float) - scenario.reference_at(np.arange(1, K + 1))
+    d[:, 2] = (d[:, 2] + math.pi) % TWO_PI - math.pi
+    return d
+
+
+def with_one_step_of_noise(
+    errors: np.ndarray, noise_std, draws: int = 20_000, seed: int = 0
+) -> float:
+    r"""``Σ_k E‖wrap(a_k + w)‖`` for errors ``a_k`` (``(K, 3)``) and ``w ~ N(0, diag(noise_std²))``.
+
+    Applied to the floor's errors, this is the floor hit by one step of noise at every step: the
+    score of a controller that followed the floor and cancelled all earlier noise at once, so that
+    only the last step's noise remained. A unicycle cannot (it corrects a sideways push only by
+    turning, a step later), so real controllers score above it; with ``a_k = 0`` it is ``K E‖w‖``,
+    ``σ \sqrt{π/2}`` per step for isotropic planar noise (Rayleigh), and by Anderson's inequality
+    no controller's expected error after a step is below ``E‖w‖``. Monte Carlo over ``draws``
+    noise samples (the same for every step, fixed ``seed``).
+    """
+    w = np.random.default_rng(seed).normal(size=(draws, 3)) * np.asarray(noise_std, dtype=float)
+    total = 0.0
+    for a in np.asarray(errors, dtype=float):
+        d = a + w
+        d[:, 2] = (d[:, 2] + math.pi) % TWO_PI - math.pi
+        total += float(np.linalg.norm(d, axis=1).mean())
+    return total
+
+
 def _build(scenario: Scenario, refs: np.ndarray, x0: np.ndarray, margin: float, max_iter: int):
     """Cold and warm-start NLP solvers and their bounds; the parameter is ``ε``.
 

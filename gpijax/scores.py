@@ -76,13 +76,16 @@ def mean_ci95(values) -> tuple[float, float]:
     """Mean and 95 % confidence half-width (Student t) of a sample.
 
     The half-width is ``t_{0.975, n-1} · s / √n`` with the exact quantile; it is undefined (NaN)
-    for a single value (:func:`format_ci` prints it as ``n/a``).
+    for a single value or a sample with an infinite value (e.g. the clearance of a world with no
+    discs; :func:`format_ci` prints it as ``n/a``).
 
     >>> mean_ci95([1.0])
     (1.0, nan)
+    >>> mean_ci95([1.0, float("inf")])
+    (inf, nan)
     """
     v = np.asarray(values, dtype=float)
-    if len(v) < 2:
+    if len(v) < 2 or not np.isfinite(v).all():
         return float(v.mean()), math.nan
     return float(v.mean()), float(t975(len(v) - 1) * v.std(ddof=1) / math.sqrt(len(v)))
 

@@ -8,7 +8,14 @@ import json
 import numpy as np
 import pytest
 
-from benchmarks.floor import floor_cached, floor_key, floor_plan, replay
+from benchmarks.floor import (
+    floor_cached,
+    floor_key,
+    floor_plan,
+    replay,
+    step_errors,
+    with_one_step_of_noise,
+)
 from gpijax.controllers import SimpleController
 from gpijax.scenario import load_scenario
 from gpijax.simulation import simulate
@@ -75,3 +82,31 @@ def test_floor_key_table_rows_not_path():
     rows[0] = (rows[0][0] + 0.01, rows[0][1], rows[0][2])
     changed = dataclasses.replace(s, reference=dataclasses.replace(s.reference, rows=tuple(rows)))
     assert floor_key(changed, 0.1) != floor_key(s, 0.1)
+
+
+def test_step_errors_wrap_the_heading(short):
+    K = 5
+    refs = short.reference_at(np.arange(K + 1))
+    states = refs + np.array([0.1, -0.2, 2 * np.pi + 0.3])
+    d = step_errors(short, states)
+    assert d.shape == (K, 3)
+    np.testing.assert_allclose(d, np.tile([0.1, -0.2, 0.3], (K, 1)), atol=1e-12)
+
+
+def test_one_step_of_noise_without_noise_is_the_error_sum():
+    a = np.array([[0.3, 0.4, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 2 * np.pi - 0.1]])
+    assert with_one_step_of_noise(a, (0.0, 0.0, 0.0), draws=10) == pytest.approx(0.6)
+
+
+def test_one_step_of_noise_on_zero_error_is_the_rayleigh_mean():
+    """Planar isotropic noise: E‖w‖ = σ √(π/2) per step."""
+    sigma, K = 0.04, 3
+    got = with_one_step_of_noise(np.zeros((K, 3)), (sigma, sigma, 0.0), draws=200_000)
+    assert got == pytest.approx(K * sigma * np.sqrt(np.pi / 2), rel=0.01)
+
+
+def test_one_step_of_noise_far_from_zero_adds_the_sideways_variance():
+    """‖a‖ ≫ σ: E‖a + w‖ ≈ ‖a‖ + σ² / (2‖a‖) (the component across a; along a it averages out)."""
+    sigma = 0.04
+    got = with_one_step_of_noise(np.array([[1.0, 0.0, 0.0]]), (sigma, sigma, 0.0), draws=200_000)
+    assert got == pytest.approx(1.0 + sigma**2 / 2, abs=5e-4)
