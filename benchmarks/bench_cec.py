@@ -19,7 +19,9 @@
   (seeds 100..199; quick: 100..104). The twin measures what noise costs a real controller beyond
   that one step (the *surcharge*: a unicycle corrects a sideways push only by turning); added to
   the scenario's floor-plus-one-step it *estimates* (not bounds) the best tracking reachable with
-  that first-step margin.
+  that first-step margin. Beside them, a stochastic DP of the headline metric itself (GPI with the
+  norm as its stage cost, γ = 0.95, 41x41x48, 21x21 controls, discs grown by 5 cm only; quick:
+  21x21x24): what a controller that knows the noise reaches.
 
 Prints a table per section and writes ``benchmarks/results/cec_<section>.json``.
 """
@@ -234,7 +236,18 @@ BUDGET_COLUMNS = [
     "cec_tracking_error",
     "cec_tracking_ci95",
     "cec_max_collision_steps",
+    "dp_tracking_error",
+    "dp_tracking_ci95",
+    "dp_max_collision_steps",
+    "dp_min_clearance",
 ]
+#: The stochastic DP of the budget: GPI on the headline metric itself as the stage cost (the
+#: norm term alone, a small control cost to break ties) with a long discount ...
+DP_COST = {"Q": (0.0, 0.0), "q": 0.0, "qh": 0.0, "qn": 1.0, "R": (0.01, 0.001), "gamma": 0.95}
+#: ... on a finer grid and control table than the package default, discs grown by 5 cm only (the
+#: Gaussian transitions price the chance of being pushed in).
+DP_GRID = {"res": (41, 41, 48), "controls": (21, 21), "max_iter": 150, "obstacle_margin": 0.05}
+DP_GRID_QUICK = {"res": (21, 21, 24), "controls": (11, 11), "max_iter": 60, "obstacle_margin": 0.05}
 
 
 def bench_budget(quick: bool) -> dict:
@@ -260,10 +273,21 @@ def bench_budget(quick: bool) -> dict:
         clean = simulate(scenario, ctrl, noise=False).scores["tracking_error"]
         return clean, tracking_fields(run_seeds(scenario, ctrl, seeds))
 
+    def dp(scenario):
+        from gpijax.cache import solve_cached
+        from gpijax.lookup import LookupController
+        from gpijax.settings import SolverSettings
+
+        metric = dataclasses.replace(scenario, cost=dataclasses.replace(scenario.cost, **DP_COST))
+        grid = DP_GRID_QUICK if quick else DP_GRID
+        tab, _ = solve_cached(metric, SolverSettings(**grid))
+        return tracking_fields(run_seeds(metric, LookupController(tab), seeds))
+
     free_floor, free_one = floor_terms(free, BUDGET_MARGINS[-1])
     free_clean, free_cec = cec(free)
     surcharge = free_cec["tracking_error"] - free_one
     clean, fields = cec(s)
+    free_dp, dp_fields = dp(free), dp(s)
     rows = [
         {
             "scenario": "obstacle-free twin",
@@ -273,6 +297,7 @@ def bench_budget(quick: bool) -> dict:
             "surcharge": surcharge,
             "cec_noise_free": free_clean,
             **{f"cec_{k}": v for k, v in free_cec.items()},
+            **{f"dp_{k}": v for k, v in free_dp.items()},
         }
     ]
     for m in BUDGET_MARGINS:
@@ -286,12 +311,15 @@ def bench_budget(quick: bool) -> dict:
                 "estimate": one + surcharge,
                 "cec_noise_free": clean,
                 **{f"cec_{k}": v for k, v in fields.items()},
+                **{f"dp_{k}": v for k, v in dp_fields.items()},
             }
         )
     print(table(rows, BUDGET_COLUMNS))
     return {
         "seeds": [seeds.start, seeds.stop - 1],
         "noise_std": list(noise),
+        "dp_cost": DP_COST,
+        "dp_grid": DP_GRID_QUICK if quick else DP_GRID,
         "budget": rows,
     }
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from benchmarks.bench_cec import TRACKING_COLUMNS
+from benchmarks.bench_cec import BUDGET_COLUMNS, TRACKING_COLUMNS
 from benchmarks.bench_tools import FLOOR_COLUMNS
 from benchmarks.common import RESULTS, table
 
@@ -159,6 +159,7 @@ def write_report() -> Path:
     gtrack, qgt = _load("gpi_tracking")
     ctime, qct = _load("cec_timing")
     ctrack, qctr = _load("cec_tracking")
+    budget, qb = _load("cec_budget")
     floor, qf = _load("tools_floor")
     tools, qt = _load("tools_mdptools")
     lat, ql = _load("tools_latency")
@@ -324,6 +325,24 @@ def write_report() -> Path:
                 " the obstacle-free GPI value (weighted RMS; largest error within 0.5 m of the"
                 " reference over the value's range there). Step times of this table were taken"
                 " beside other work; the next section measures alone.",
+            )
+        )
+    if budget:
+        seeds = budget.get("seeds", ["?", "?"])
+        sections.append(
+            (
+                f"Noise budget of the default scenario (seeds {seeds[0]}..{seeds[-1]})" + _tag(qb),
+                table(budget["budget"], BUDGET_COLUMNS)
+                + "\n\n`floor`: the best noise-free whole-episode plan at that disc margin;"
+                " `floor_one_step_noise`: the same plan's errors each hit by one step of noise,"
+                " Σ_k E‖a_k + w‖ (a controller that cancelled all earlier noise at once); `surcharge`:"
+                " what the default CEC pays beyond that on the obstacle-free twin (a unicycle corrects"
+                " a sideways push only by turning, a step later); `estimate` = floor_one_step_noise +"
+                " surcharge, an estimate (not a bound) of the best tracking with that first-step"
+                " margin; `cec_*`: the default CEC (noise-free: one run); `dp_*`: GPI with the"
+                f" headline norm itself as stage cost ({budget.get('dp_cost')}) at"
+                f" {budget.get('dp_grid')}: a controller that prices the chance of being pushed"
+                " into a disc instead of keeping a margin.",
             )
         )
     if ctime:
