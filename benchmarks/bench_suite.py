@@ -42,7 +42,8 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),
     "ipopt": ([], {"solver": "ipopt"}),
-    "margins 0.14 + 1.5 σ_k (2026-12-14)": ([], {"margin": 0.14, "tightening": 1.5}),
+    "margin 0.17 (previous default)": ([], {"margin": 0.17}),
+    "margin 0.12": ([], {"margin": 0.12}),
     "detour recheck (2026-12-14)": ([], {"detour_recheck": True}),
     "detour_period 1 (previous default)": ([], {"detour_period": 1}),
     "hybrid N=5 (GPI terminal)": ([], {"horizon": 5, "terminal": "gpi"}),

@@ -22,8 +22,8 @@ class CECSettings:
 
     The obstacle handling (see :mod:`cec.nlp` for the math) defaults to a margin tightened with
     the prediction step, ``m_k = margin + tightening · σ_k`` (``σ_k`` the std of k steps of
-    noise, :func:`cec.nlp.prediction_std`) = 0.20 m at k = 1 (5 σ_p of the suite's 0.04 m noise:
-    what the next step's noise must not cross) growing to 0.27 m at k = 10, plus a stop cost, so
+    noise, :func:`cec.nlp.prediction_std`) = 0.17 m at k = 1 (4.25 σ_p of the suite's 0.04 m noise:
+    what the next step's noise must not cross) growing to 0.24 m at k = 10, plus a stop cost, so
     that the plan never parks next to a disc where noise can push it in (it cannot back away
     with ``v ≥ 0``). Chosen on the scenario suite, seeds 0..19 (README, "Choosing the defaults").
     :meth:`legacy` gives the old scheme (a constant soft 0.2 m margin, bare workspace).
@@ -92,7 +92,7 @@ class CECSettings:
     terminal: str = "quadratic"
     terminal_weight: float = 5.0
     terminal_res: tuple[int, int, int] = (21, 21, 40)
-    margin: float = 0.17
+    margin: float = 0.14
     tightening: float = 0.75
     hard_margin: float | None = math.inf
     wall_margin: bool = True
