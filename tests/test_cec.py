@@ -132,7 +132,10 @@ def test_tightened_margins_follow_the_formula(scenario):
         for _, _, r in scenario.world.obstacles:
             assert np.any(np.isclose(lbg, (r + m) ** 2, rtol=0, atol=1e-12))
     default = CECController(scenario, CECSettings())
-    assert default.margins[0] == pytest.approx(0.2) and default.margins[-1] > 0.25
+    # the default: 0.14 + 0.75 σ_k, 0.17 m (4.25 σ_p) at k = 1, 0.24 m at k = 10
+    assert default.margins[0] == pytest.approx(0.17) and default.margins[-1] == pytest.approx(
+        0.238, abs=1e-3
+    )
     legacy = CECController(scenario, CECSettings.legacy())
     np.testing.assert_allclose(legacy.margins, 0.2)
 
@@ -510,11 +513,12 @@ def test_stop_guess_is_feasible_for_the_hard_rows(scenario):
 
 def _parked_run(escape: bool):
     """Noise-free from a state parked 7 cm from a disc of narrow-passage, the reference already
-    beyond it (the state where seed 160 of the reporting seeds parked until noise pushed it in)."""
+    beyond it (the state where seed 160 of the reporting seeds parked until noise pushed it in,
+    with the margin of then, m_0 = 0.17: the one this state parks under)."""
     from gpijax.dynamics import unicycle_step
 
     s = load_scenario("narrow-passage")
-    ctrl = CECController(s, CECSettings(escape=escape))
+    ctrl = CECController(s, CECSettings(escape=escape, margin=0.17))
     x, speeds = np.array([-1.918, -0.994, -0.692]), []
     for k in range(170, 180):
         u = np.array(ctrl.control(k, x))
