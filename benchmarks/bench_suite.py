@@ -42,9 +42,9 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),
     "ipopt": ([], {"solver": "ipopt"}),
-    "margin 0.17, face_weight 100 (previous default)": ([], {"margin": 0.17, "face_weight": 100.0}),
+    "margin 0.17 (previous default)": ([], {"margin": 0.17}),
     "margin 0.12": ([], {"margin": 0.12}),
-    "face_weight 100": ([], {"face_weight": 100.0}),
+    "face_weight 30": ([], {"face_weight": 30.0}),
     "detour recheck (2026-12-14)": ([], {"detour_recheck": True}),
     "detour_period 1 (previous default)": ([], {"detour_period": 1}),
     "hybrid N=5 (GPI terminal)": ([], {"horizon": 5, "terminal": "gpi"}),

@@ -98,7 +98,7 @@ class CECSettings:
     wall_margin: bool = True
     stop_weight: float = 300.0
     stop_speed: float = 0.1
-    face_weight: float = 30.0
+    face_weight: float = 100.0
     slack_weight: float = 1e4
     norm_weight: float | None = None
     detour: bool = True
