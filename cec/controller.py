@@ -87,6 +87,7 @@ class CECController:
         self.margins = margin_sequence(settings, scenario)
         self.ref = scenario.reference_table()
         self.T = scenario.period
+        self._crossed: list[list[int]] | None = None  # crossed_discs per time slice
         self.reset()
 
     def reset(self) -> None:
@@ -202,14 +203,19 @@ class CECController:
         return out
 
     def crossed_discs(self, k: int) -> list[int]:
-        """Discs whose margin ``r_j + m_i`` the reference ``r_{k+i}`` enters for some i = 1..N."""
-        N = self.settings.horizon
-        r = self.ref[(k + np.arange(1, N + 1)) % self.T, :2]
-        out = []
-        for j, (cx, cy, rad) in enumerate(self.scenario.world.obstacles):
-            if np.any(np.hypot(r[:, 0] - cx, r[:, 1] - cy) < rad + self.margins):
-                out.append(j)
-        return out
+        """Discs whose margin ``r_j + m_i`` the reference ``r_{k+i}`` enters for some i = 1..N.
+
+        A function of ``k mod T`` alone (the reference is periodic): computed for every slice at
+        the first call."""
+        if self._crossed is None:
+            N, T = self.settings.horizon, self.T
+            r = self.ref[(np.arange(T)[:, None] + np.arange(1, N + 1)) % T, :2]  # (T, N, 2)
+            inside = [
+                np.any(np.hypot(r[..., 0] - cx, r[..., 1] - cy) < rad + self.margins, axis=1)
+                for cx, cy, rad in self.scenario.world.obstacles
+            ]
+            self._crossed = [[j for j in range(len(inside)) if inside[j][t]] for t in range(T)]
+        return list(self._crossed[k % self.T])
 
     def plan_side(self, k: int, x: np.ndarray, discs: list[int]) -> float:
         """The side (+1 left, -1 right of the reference) on which plan ``x`` passes all of
@@ -278,7 +284,9 @@ class CECController:
         key = (k, tuple(np.asarray(state, dtype=float)))
         if self._step_key != key:  # the detour solves of a step share its parameters and bounds
             e0 = tracking_error(np.asarray(state, dtype=float), self.ref[k % self.T])
-            lbg, ubg = stage_bounds(self.bounds, self.layout, self.scenario, self.settings, state)
+            lbg, ubg = stage_bounds(
+                self.bounds, self.layout, self.scenario, self.settings, state, self.margins
+            )
             lbx, ubx = self.bounds["lbx"], self.bounds["ubx"]
             if self.layout.e0_idx is not None:  # stages: e_0 is a variable fixed by its bounds
                 lbx, ubx = lbx.copy(), ubx.copy()

@@ -247,11 +247,15 @@ def stage_cost_model(scenario: Scenario, settings: CECSettings):
     return c
 
 
-def hard_margin(settings: CECSettings, scenario: Scenario) -> float | None:
-    """The effective hard margin ``h = min(hard_margin, m_1)`` (``None`` without one)."""
+def hard_margin(
+    settings: CECSettings, scenario: Scenario, margins: np.ndarray | None = None
+) -> float | None:
+    """The effective hard margin ``h = min(hard_margin, m_1)`` (``None`` without one);
+    ``margins``: :func:`margin_sequence` if already at hand."""
     if settings.hard_margin is None:
         return None
-    return float(min(settings.hard_margin, margin_sequence(settings, scenario)[0]))
+    m = margin_sequence(settings, scenario) if margins is None else margins
+    return float(min(settings.hard_margin, m[0]))
 
 
 def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function | None = None):
@@ -422,24 +426,30 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
 
 
 def stage_bounds(
-    bounds: dict, layout: NLPLayout, scenario: Scenario, settings: CECSettings, position
+    bounds: dict,
+    layout: NLPLayout,
+    scenario: Scenario,
+    settings: CECSettings,
+    position,
+    margins: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(lbg, ubg)`` of one solve from the robot's current position ``p_0``.
 
     Sets the hard inner margin rows to ``(r_j + min(h, d_0j - σ_p/4))²`` and, with ``wall_margin``, the
     workspace rows to the shrunk workspace relaxed to ``p_0`` (see the module docstring).
+    ``margins``: :func:`margin_sequence` of ``settings`` if already at hand (else computed).
     """
     lbg, ubg = bounds["lbg"].copy(), bounds["ubg"].copy()
     px, py = float(position[0]), float(position[1])
+    m = margin_sequence(settings, scenario) if margins is None else margins
     if layout.hard_rows is not None and layout.hard_rows.size:
         sigma_p = position_noise_std(scenario)
         slack = HARD_SLACK * sigma_p
-        h = hard_margin(settings, scenario)
+        h = hard_margin(settings, scenario, m)
         for j, (cx, cy, rad) in enumerate(scenario.world.obstacles):
             dist = float(np.hypot(px - cx, py - cy))
             lbg[layout.hard_rows[j]] = max(min(rad + h, dist - slack), 0.0) ** 2
     if settings.wall_margin and layout.wall_rows is not None:
-        m = margin_sequence(settings, scenario)
         x0, x1, y0, y1 = scenario.world.workspace
         rx, ry = layout.wall_rows[:, 0], layout.wall_rows[:, 1]
         lbg[rx] = np.minimum(x0 + m, px)

@@ -533,3 +533,21 @@ def test_escape_leaves_a_parked_stop_beside_a_disc():
     assert still.settings.escape is False and np.all(v_still[:5] < STOPPED_SPEED)  # parked
     assert moved.escapes >= 1 and v_moved[2] > 0.5  # drives away by the third step
     assert moved.stopped_in_margin < still.stopped_in_margin
+
+
+def test_crossed_discs_by_hand_on_every_slice(scenario):
+    """The per-slice table of crossed discs matches the definition (the reference r_{k+i}, i = 1..N,
+    inside a disc's margin r_j + m_i) at every step of two periods."""
+    ctrl = CECController(scenario, CECSettings())
+    N, T = ctrl.settings.horizon, ctrl.T
+    seen = set()
+    for k in range(2 * T):
+        r = ctrl.ref[(k + np.arange(1, N + 1)) % T, :2]
+        want = [
+            j
+            for j, (cx, cy, rad) in enumerate(scenario.world.obstacles)
+            if np.any(np.hypot(r[:, 0] - cx, r[:, 1] - cy) < rad + ctrl.margins)
+        ]
+        assert ctrl.crossed_discs(k) == want
+        seen.add(tuple(want))
+    assert () in seen and len(seen) > 1  # both crossing and clear slices were checked
