@@ -324,7 +324,10 @@ def write_report() -> Path:
                 + "\n\n`terminal_fit_rms`, `terminal_fit_max_rel`: how well the hybrid's smooth basis fits"
                 " the obstacle-free GPI value (weighted RMS; largest error within 0.5 m of the"
                 " reference over the value's range there). Step times of this table were taken"
-                " beside other work; the next section measures alone.",
+                " beside other work; the next section measures alone. The hybrid rows against the"
+                " plain horizons are the issue's comparison (hybrid N = 5 against plain N = 20); the"
+                " README's CEC section says what was tried on the terminal value (fit accuracy,"
+                " basis, suite runs) and why it does not plan like a long horizon.",
             )
         )
     if budget:
