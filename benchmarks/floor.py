@@ -74,7 +74,7 @@ import casadi as ca
 import numpy as np
 
 from gpijax.controllers import SimpleController
-from gpijax.dynamics import unicycle_step
+from gpijax.dynamics import tracking_error, unicycle_step, wrap_angle
 from gpijax.fileio import atomic_write_text
 from gpijax.scenario import Scenario, dumps_toml, load_scenario, to_dict
 from gpijax.scores import score_episode
@@ -138,9 +138,9 @@ def replay(scenario: Scenario, controls: np.ndarray) -> tuple[np.ndarray, np.nda
 def step_errors(scenario: Scenario, states: np.ndarray) -> np.ndarray:
     """``(K, 3)`` errors ``(p_k - r_k, wrap(θ_k - α_k))`` of the states after each step k = 1..K."""
     K = len(states) - 1
-    d = np.asarray(states[1:], dtype=float) - scenario.reference_at(np.arange(1, K + 1))
-    d[:, 2] = (d[:, 2] + math.pi) % TWO_PI - math.pi
-    return d
+    return tracking_error(
+        np.asarray(states[1:], dtype=float), scenario.reference_at(np.arange(1, K + 1))
+    )
 
 
 def with_one_step_of_noise(
@@ -160,7 +160,7 @@ def with_one_step_of_noise(
     total = 0.0
     for a in np.asarray(errors, dtype=float):
         d = a + w
-        d[:, 2] = (d[:, 2] + math.pi) % TWO_PI - math.pi
+        d[:, 2] = wrap_angle(d[:, 2])
         total += float(np.linalg.norm(d, axis=1).mean())
     return total
 
