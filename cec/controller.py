@@ -88,6 +88,7 @@ class CECController:
         self.ref = scenario.reference_table()
         self.T = scenario.period
         self._crossed: list[list[int]] | None = None  # crossed_discs per time slice
+        self._slice_params: np.ndarray | None = None  # parameters() without e_0, per time slice
         self.reset()
 
     def reset(self) -> None:
@@ -106,14 +107,23 @@ class CECController:
 
     # ------------------------------------------------------------------ helpers
     def parameters(self, k: int, e0: np.ndarray) -> np.ndarray:
-        N, T = self.settings.horizon, self.T
-        ks = (k + np.arange(N + 1)) % T
-        r = self.ref[ks]
-        dalpha = wrap_angle(r[1:, 2] - r[:-1, 2])
-        theta = [] if self.terminal_fit is None else self.terminal_fit.coeffs[(k + N) % T]
-        return np.concatenate(
-            [e0, r[:, :2].ravel(), r[:-1, 2], dalpha, [float((k + N) % T)], theta]
-        )
+        """The NLP's parameter vector of step ``k`` (:mod:`cec.nlp`): ``e_0``, then what depends
+        on ``k mod T`` alone (reference positions and headings, wrapped heading increments, the
+        terminal slice and its fitted coefficients), tabulated per slice at the first call."""
+        if self._slice_params is None:
+            N, T = self.settings.horizon, self.T
+            rows = []
+            for t in range(T):
+                r = self.ref[(t + np.arange(N + 1)) % T]
+                dalpha = wrap_angle(r[1:, 2] - r[:-1, 2])
+                theta = [] if self.terminal_fit is None else self.terminal_fit.coeffs[(t + N) % T]
+                rows.append(
+                    np.concatenate(
+                        [r[:, :2].ravel(), r[:-1, 2], dalpha, [float((t + N) % T)], theta]
+                    )
+                )
+            self._slice_params = np.array(rows)
+        return np.concatenate([e0, self._slice_params[k % self.T]])
 
     def _initial_guess(self, k: int, e0: np.ndarray) -> np.ndarray:
         if self._x is not None and self.settings.warm_start:
@@ -373,7 +383,8 @@ class CECController:
             u = self._safe_fallback(state, u)
             self._lam_x = self._lam_g = None
         rb = self.scenario.robot
-        v, w = float(np.clip(u[0], rb.v_min, rb.v_max)), float(np.clip(u[1], rb.w_min, rb.w_max))
+        v = min(max(float(u[0]), rb.v_min), rb.v_max)
+        w = min(max(float(u[1]), rb.w_min), rb.w_max)
         if v < STOPPED_SPEED and self._clearance(state) < self.margins[0]:
             self.stopped_in_margin += 1
         return v, w
@@ -394,7 +405,7 @@ class CECController:
 
     @staticmethod
     def _ok(x, stats) -> bool:
-        return bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
+        return bool(stats.get("success", False)) and bool(np.isfinite(x).all())
 
     @classmethod
     def _objective(cls, x, stats) -> float:
