@@ -87,8 +87,9 @@ class CECController:
         self.margins = margin_sequence(settings, scenario)
         self.ref = scenario.reference_table()
         self.T = scenario.period
-        self._crossed: list[list[int]] | None = None  # crossed_discs per time slice
-        self._slice_params: np.ndarray | None = None  # parameters() without e_0, per time slice
+        # what depends on the time slice k mod T alone, once per slice (the reference is periodic)
+        self._crossed = self._crossed_table()
+        self._slice_params = self._slice_param_table()
         self.reset()
 
     def reset(self) -> None:
@@ -107,23 +108,23 @@ class CECController:
 
     # ------------------------------------------------------------------ helpers
     def parameters(self, k: int, e0: np.ndarray) -> np.ndarray:
-        """The NLP's parameter vector of step ``k`` (:mod:`cec.nlp`): ``e_0``, then what depends
-        on ``k mod T`` alone (reference positions and headings, wrapped heading increments, the
-        terminal slice and its fitted coefficients), tabulated per slice at the first call."""
-        if self._slice_params is None:
-            N, T = self.settings.horizon, self.T
-            rows = []
-            for t in range(T):
-                r = self.ref[(t + np.arange(N + 1)) % T]
-                dalpha = wrap_angle(r[1:, 2] - r[:-1, 2])
-                theta = [] if self.terminal_fit is None else self.terminal_fit.coeffs[(t + N) % T]
-                rows.append(
-                    np.concatenate(
-                        [r[:, :2].ravel(), r[:-1, 2], dalpha, [float((t + N) % T)], theta]
-                    )
-                )
-            self._slice_params = np.array(rows)
+        """The NLP's parameter vector of step ``k`` (:mod:`cec.nlp`): ``e_0``, then the slice's
+        row of :meth:`_slice_param_table`."""
         return np.concatenate([e0, self._slice_params[k % self.T]])
+
+    def _slice_param_table(self) -> np.ndarray:
+        """``(T, ·)``: per time slice t, the parameters other than ``e_0`` (reference positions
+        and headings, wrapped heading increments, the terminal slice and its fitted coefficients)."""
+        N, T = self.settings.horizon, self.T
+        rows = []
+        for t in range(T):
+            r = self.ref[(t + np.arange(N + 1)) % T]
+            dalpha = wrap_angle(r[1:, 2] - r[:-1, 2])
+            theta = [] if self.terminal_fit is None else self.terminal_fit.coeffs[(t + N) % T]
+            rows.append(
+                np.concatenate([r[:, :2].ravel(), r[:-1, 2], dalpha, [float((t + N) % T)], theta])
+            )
+        return np.array(rows)
 
     def _initial_guess(self, k: int, e0: np.ndarray) -> np.ndarray:
         if self._x is not None and self.settings.warm_start:
@@ -213,19 +214,19 @@ class CECController:
         return out
 
     def crossed_discs(self, k: int) -> list[int]:
-        """Discs whose margin ``r_j + m_i`` the reference ``r_{k+i}`` enters for some i = 1..N.
-
-        A function of ``k mod T`` alone (the reference is periodic): computed for every slice at
-        the first call."""
-        if self._crossed is None:
-            N, T = self.settings.horizon, self.T
-            r = self.ref[(np.arange(T)[:, None] + np.arange(1, N + 1)) % T, :2]  # (T, N, 2)
-            inside = [
-                np.any(np.hypot(r[..., 0] - cx, r[..., 1] - cy) < rad + self.margins, axis=1)
-                for cx, cy, rad in self.scenario.world.obstacles
-            ]
-            self._crossed = [[j for j in range(len(inside)) if inside[j][t]] for t in range(T)]
+        """Discs whose margin ``r_j + m_i`` the reference ``r_{k+i}`` enters for some i = 1..N
+        (the slice's row of :meth:`_crossed_table`)."""
         return list(self._crossed[k % self.T])
+
+    def _crossed_table(self) -> list[list[int]]:
+        """Per time slice t, the discs whose margin the reference ``r_{t+i}``, i = 1..N, enters."""
+        N, T = self.settings.horizon, self.T
+        r = self.ref[(np.arange(T)[:, None] + np.arange(1, N + 1)) % T, :2]  # (T, N, 2)
+        inside = [
+            np.any(np.hypot(r[..., 0] - cx, r[..., 1] - cy) < rad + self.margins, axis=1)
+            for cx, cy, rad in self.scenario.world.obstacles
+        ]
+        return [[j for j in range(len(inside)) if inside[j][t]] for t in range(T)]
 
     def plan_side(self, k: int, x: np.ndarray, discs: list[int]) -> float:
         """The side (+1 left, -1 right of the reference) on which plan ``x`` passes all of
