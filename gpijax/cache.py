@@ -7,18 +7,30 @@ settings, not recomputed). Writes are atomic; a cache that cannot be written (re
 not a folder) never loses a solve: a warning goes to the ``gpijax`` logger and the solution is
 served from memory (and still written to ``out`` when asked).
 
-Two concurrent solves of the same problem are not locked against each other: both solve, and
-each renames a complete file into place (the last one wins; both are valid).
+Two concurrent solves of the same problem are locked against each other: a solve (a cache miss)
+takes an exclusive lock on the entry's lock file ``<entry>.lock`` beside it
+(:func:`~gpijax.fileio.file_lock`, ``fcntl.flock``), checks the cache again once it holds it, and
+only then solves and writes the entry. A second process asking for the same problem meanwhile
+reports ``waiting for another solve of this problem (lock ...)``, waits, and is then a cache hit.
+The lock file is removed on release and is no cache entry (:func:`cache_entries`); a leftover of a
+killed process is removed by :func:`clear_cache` (unless it is held). Without the lock, the solves
+would both run, each renaming a complete file into place (the last one wins; both are valid),
+which is what happens where Python has no ``fcntl`` (Windows), where the lock file cannot be made
+(a read-only cache) and in a multi-process solve (whose processes must solve together).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from .devices import is_main_process
 from .errors import OutputError, PolicyFileError
+from .fileio import file_lock, remove_stale_lock
 from .policy_file import (
     PolicyTable,
     content_hash,
@@ -49,10 +61,10 @@ def cache_entries() -> list[Path]:
 
 
 def clear_cache() -> list[Path]:
-    """Remove every policy file (and stale temporary file) from the cache; return them.
+    """Remove every policy file (and stale temporary or lock file) from the cache; return them.
 
     Temporary files of writes still in flight (younger than :data:`~gpijax.fileio.STALE_S`)
-    are left alone.
+    and lock files held by a solve in progress are left alone.
     """
     from .fileio import STALE_S
 
@@ -70,11 +82,50 @@ def clear_cache() -> list[Path]:
             pass
         except OSError as exc:
             raise OutputError(f"cannot remove {str(p)!r} from the cache: {exc.strerror}") from None
+    if folder.is_dir():
+        gone += [p for p in sorted(folder.glob("policy-*.h5.lock")) if remove_stale_lock(p)]
     return gone
 
 
 def cache_path(scenario: Scenario, settings: SolverSettings) -> Path:
     return cache_dir() / f"policy-{content_hash(scenario, settings)[:20]}.h5"
+
+
+def lock_path(entry: Path) -> Path:
+    """The lock file of the cache entry ``entry``: ``<entry>.lock`` beside it."""
+    return entry.with_name(entry.name + ".lock")
+
+
+def _stamp(path: Path) -> tuple[int, int, int] | None:
+    """What tells whether ``path`` was replaced: inode, modification time, size (``None``: none)."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_ino, st.st_mtime_ns, st.st_size
+
+
+def _multi_process() -> bool:
+    """True in a multi-process solve, whose processes must all enter the solve (no lock then)."""
+    if "jax" not in sys.modules:
+        return False
+    import jax
+
+    return jax.process_count() > 1
+
+
+@contextlib.contextmanager
+def _entry_lock(entry: Path, say: Callable[[str], None]) -> Iterator[bool]:
+    """Hold the lock of cache entry ``entry`` (see the module docstring); yield whether held."""
+    if _multi_process():
+        yield False
+        return
+
+    def waiting(lock: Path) -> None:
+        say(f"waiting for another solve of this problem (lock {lock})")
+
+    with file_lock(lock_path(entry), on_wait=waiting) as held:
+        yield held
 
 
 def solve_cached(
@@ -94,6 +145,9 @@ def solve_cached(
     defaults to ``SolverSettings()``; ``progress`` and ``verbose`` are those of
     :func:`gpijax.solver.solve` (a cache hit is one progress line).
 
+    A cache miss solves under the entry's lock: another process solving the same problem is
+    waited for (one progress line), and its entry then served as a cache hit.
+
     Raises:
         OutputError: ``out`` cannot be written (the cache, if written, still holds the solve).
     """
@@ -106,29 +160,43 @@ def solve_cached(
     t0 = time.perf_counter()
     path = cache_path(scenario, settings)
     key = content_hash(scenario, settings)
-    table = None
     solution = None
-    if path.is_file() and not force:
+
+    def hit() -> PolicyTable | None:
         try:
-            table = load_policy(path, scenario=scenario, expected_hash=key, settings=settings)
-            say(f"cache hit: {path} ({time.perf_counter() - t0:.2f} s)")
+            found = load_policy(path, scenario=scenario, expected_hash=key, settings=settings)
         except PolicyFileError as exc:
             say(f"cache entry invalid, re-solving: {exc}")
+            return None
+        say(f"cache hit: {path} ({time.perf_counter() - t0:.2f} s)")
+        return found
+
+    seen = None if force or not path.is_file() else _stamp(path)
+    table = None if seen is None else hit()
     cached: Path | None = path
     if table is None:
         from .solver import solve  # JAX is imported only when a solve is needed
 
-        solution = solve(
-            scenario, settings, max_memory_gib=max_memory_gib, progress=progress, devices=devices
-        )
-        table = table_from_solution(solution)
-        if not is_main_process():  # a multi-process solve: process 0 writes the files
-            return table, None
-        try:
-            write_policy(path, solution)
-        except OutputError as exc:
-            cached = None
-            log.warning(f"policy not cached ({exc}); serving it from memory")
+        with _entry_lock(path, say):
+            # checked again under the lock: another process may have solved it meanwhile
+            if not force and path.is_file() and _stamp(path) != seen:
+                table = hit()
+            if table is None:
+                solution = solve(
+                    scenario,
+                    settings,
+                    max_memory_gib=max_memory_gib,
+                    progress=progress,
+                    devices=devices,
+                )
+                table = table_from_solution(solution)
+                if not is_main_process():  # a multi-process solve: process 0 writes the files
+                    return table, None
+                try:
+                    write_policy(path, solution)
+                except OutputError as exc:
+                    cached = None
+                    log.warning(f"policy not cached ({exc}); serving it from memory")
     if out is not None:
         if solution is not None:
             write_policy(out, solution)

@@ -5,6 +5,10 @@ A write killed hard (``kill -9``) leaves its temporary file behind; such files (
 ``.NAME.XXXXXXXX[.ext].tmp[.ext]``, older than :data:`STALE_S` seconds) are removed the next time
 the folder is written. Output paths are checked *before* the work starts
 (:func:`check_output_path`), and every OS failure of a write is one :class:`OutputError` line.
+
+:func:`file_lock` serializes work between processes with an advisory ``fcntl.flock`` on a lock
+file (the policy cache takes one per entry, so two solves of the same problem do not both run);
+where Python has no ``fcntl`` (Windows) it does not lock.
 """
 
 from __future__ import annotations
@@ -16,10 +20,15 @@ import os
 import re
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from .errors import OutputError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no advisory locks, file_lock does not lock
+    fcntl = None
 
 #: Extensions of the outputs (checked before the work starts).
 PLOT_EXTENSIONS = (".png", ".pdf", ".svg", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff")
@@ -159,3 +168,81 @@ def json_safe(obj):
     if isinstance(obj, (list, tuple)):
         return [json_safe(v) for v in obj]
     return obj
+
+
+def _take_lock(path: Path, on_wait: Callable[[Path], None] | None, blocking: bool) -> int | None:
+    """An open descriptor of ``path`` holding its exclusive lock, or ``None`` (see :func:`file_lock`)."""
+    waited = False
+    while True:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError:
+            return None
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:  # another process holds it
+                if not blocking:
+                    os.close(fd)
+                    return None
+                if on_wait is not None and not waited:
+                    on_wait(path)
+                waited = True
+                fcntl.flock(fd, fcntl.LOCK_EX)
+            # the lock holds the file opened: is it still the one at ``path``? (its holder removes
+            # it on release, so a waiter may have locked a removed file: then take the new one)
+            held = os.fstat(fd)
+            try:
+                now = os.stat(path)
+            except FileNotFoundError:
+                now = None
+            if now is not None and (now.st_dev, now.st_ino) == (held.st_dev, held.st_ino):
+                return fd
+            os.close(fd)
+        except OSError:  # a file system without locks (ENOLCK, EOPNOTSUPP, ...)
+            os.close(fd)
+            return None
+        except BaseException:  # interrupted while waiting
+            os.close(fd)
+            raise
+
+
+@contextlib.contextmanager
+def file_lock(
+    path: str | Path, on_wait: Callable[[Path], None] | None = None, blocking: bool = True
+) -> Iterator[bool]:
+    """Hold an exclusive advisory lock (``fcntl.flock``) on the lock file ``path`` for the block.
+
+    Yields ``True`` while the lock is held. The lock is first tried without waiting; when another
+    process holds it, ``on_wait(path)`` is called (once) and the lock is waited for, or, with
+    ``blocking=False``, the block runs at once without it. On release the lock file is removed
+    (while still held: a process waiting on the removed file then takes the lock on a new one),
+    so none is left behind; a process killed while holding it leaves the file, unlocked (the
+    system drops the lock), which the next taker reuses.
+
+    Yields ``False`` (and the block runs unlocked) when the lock is not held: with
+    ``blocking=False`` and another holder, where Python has no ``fcntl`` (Windows: no locking at
+    all, no lock file), or when the lock file cannot be created or locked (a read-only folder, a
+    file system without locks), so a lock never stops the work it guards.
+    """
+    path = Path(path)
+    fd = None if fcntl is None else _take_lock(path, on_wait, blocking)
+    try:
+        yield fd is not None
+    finally:
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(path)
+            os.close(fd)  # releases the lock
+
+
+def remove_stale_lock(path: str | Path) -> bool:
+    """Remove the lock file ``path`` unless a process holds it (see :func:`file_lock`).
+
+    Returns whether it was removed; a lock file that cannot be locked or removed is left alone.
+    """
+    if not Path(path).exists():
+        return False
+    with file_lock(path, blocking=False) as held:
+        return held  # removed on release

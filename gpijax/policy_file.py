@@ -20,8 +20,10 @@ Attributes: ``scenario_toml`` (the resolved scenario), ``settings_json`` (solver
 ``package_version``, ``content_hash`` (SHA-256 of everything that determines the solution:
 scenario, settings, solver version) and ``scenario_hash`` (of the scenario alone).
 
-Loading validates every dataset and shape and, when a scenario is given, that the file was
-solved for it; any problem is one :class:`~gpijax.errors.PolicyFileError` line.
+Loading validates every dataset and shape, that ``scenario_toml`` hashes to ``scenario_hash``
+(a file whose provenance was edited is refused like a corrupt one) and, when a scenario is
+given, that the file was solved for it; any problem is one :class:`~gpijax.errors.PolicyFileError`
+line.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -40,7 +43,12 @@ from . import __version__
 from .errors import GpijaxError, PolicyFileError, ScenarioError
 from .fileio import atomic_path
 from .grid import ErrorGrid
-from .scenario import Scenario, dumps_toml, loads_toml, to_dict
+from .scenario import Scenario, Table, dumps_toml, from_dict, to_dict
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 if TYPE_CHECKING:  # the MDP module imports JAX; this one never does
     from .mdp import DiscreteMDP
@@ -87,7 +95,8 @@ class PolicyTable:
 
     ``requested`` is the scenario the table was loaded for (``load_policy(..., scenario=...)``):
     :attr:`scenario` returns it, so a controller takes its parameters from the requested problem,
-    not from the file's text.
+    not from the file's text. Without it, :attr:`scenario` is the file's ``scenario_toml``,
+    checked against its ``scenario_hash``.
     """
 
     grid: ErrorGrid
@@ -100,12 +109,11 @@ class PolicyTable:
 
     @property
     def scenario(self) -> Scenario:
+        """The requested scenario, else the file's own (``scenario_toml``, checked against
+        ``scenario_hash``; a table reference is rebuilt from :attr:`reference`)."""
         if self.requested is not None:
             return self.requested
-        try:
-            return loads_toml(self.attrs["scenario_toml"])
-        except (KeyError, TypeError, ScenarioError) as exc:
-            raise PolicyFileError(f"policy file scenario is unreadable: {exc}") from None
+        return _file_scenario("policy file", self.attrs, self.reference)
 
     @property
     def content_hash(self) -> str | None:
@@ -327,7 +335,9 @@ def load_policy(
     """Read and validate a policy file.
 
     Every dataset must be a dataset (not a group) of the right dtype kind (``/policy`` integer,
-    the rest real floating point), shape and finite; the JSON attributes must decode.
+    the rest real floating point), shape and finite; the JSON attributes must decode; the
+    ``scenario_toml`` attribute must be a valid scenario that hashes to ``scenario_hash`` (a
+    file whose provenance was edited is refused).
 
     Args:
         path: the HDF5 file.
@@ -341,7 +351,8 @@ def load_policy(
 
     Raises:
         PolicyFileError: missing datasets, wrong dtypes, shapes or numbers, a truncated or
-            corrupt file, another scenario or other settings.
+            corrupt file, edited provenance (``scenario_toml`` not hashing to ``scenario_hash``),
+            another scenario or other settings.
     """
     path = Path(path)
     name = str(path)
@@ -374,7 +385,7 @@ def load_policy(
     except UnicodeDecodeError:
         raise PolicyFileError(f"{name}: an attribute is not UTF-8 text") from None
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
-        msg = (str(exc).splitlines() or [type(exc).__name__])[0]
+        msg = _first_line(exc)
         raise PolicyFileError(f"{name}: unreadable HDF5 (truncated or corrupt): {msg}") from None
     for key, want in _JSON_ATTRS.items():
         if key in attrs:
@@ -418,6 +429,7 @@ def load_policy(
         raise PolicyFileError(f"{name}: content hash does not match the requested solve")
     if scenario is not None:
         _check_against(name, scenario, settings, grid, ref, ctl, attrs)
+    _file_scenario(name, attrs, ref)  # after the comparison, whose message says more
     return PolicyTable(
         grid=grid,
         policy=pol.astype(np.int32),
@@ -427,6 +439,56 @@ def load_policy(
         attrs=attrs,
         requested=scenario,
     )
+
+
+def _first_line(exc: Exception) -> str:
+    return (str(exc).splitlines() or [type(exc).__name__])[0]
+
+
+def _file_scenario(name: str, attrs: dict, ref: np.ndarray) -> Scenario:
+    """The scenario a policy file was solved for: its ``scenario_toml``, which must hash to its
+    ``scenario_hash`` (a file whose provenance was edited is refused like a tampered one).
+
+    A table reference is rebuilt from the file's ``/reference`` rows (``ref``, row T repeating
+    row 0), not from its CSV file, which need not exist any more: the hash counts the rows, not
+    the path (:func:`scenario_hash`).
+
+    Raises:
+        PolicyFileError: either attribute missing or not text, ``scenario_toml`` not TOML or not a
+            valid scenario, or a scenario that does not hash to ``scenario_hash``.
+    """
+    text, stored = attrs.get("scenario_toml"), attrs.get("scenario_hash")
+    for key, value in (("scenario_toml", text), ("scenario_hash", stored)):
+        if value is None:
+            raise PolicyFileError(f"{name}: attribute {key} is missing (no provenance)")
+        if not isinstance(value, str):
+            raise PolicyFileError(f"{name}: attribute {key} is not text")
+    unreadable = f"{name}: scenario is unreadable: attribute scenario_toml is not"
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PolicyFileError(f"{unreadable} valid TOML ({_first_line(exc)})") from None
+    try:
+        base = None
+        section = data.get("reference")
+        if isinstance(section, dict) and section.get("kind") == "table":
+            unknown = sorted(set(section) - {"kind", "file"})
+            if unknown:
+                raise ScenarioError(f"unknown key 'reference.{unknown[0]}' (known: file)")
+            file = section.get("file", "")
+            if not isinstance(file, str):
+                raise ScenarioError(f"reference.file must be a string, got {file!r}")
+            rows = tuple(tuple(r) for r in np.asarray(ref, dtype=float)[:-1].tolist())
+            base = Scenario(reference=Table(file=file, rows=rows))
+            data = {k: v for k, v in data.items() if k != "reference"}
+        found = from_dict(data, base=base)
+    except ScenarioError as exc:
+        raise PolicyFileError(f"{unreadable} a valid scenario ({_first_line(exc)})") from None
+    if scenario_hash(found) != stored:
+        raise PolicyFileError(
+            f"{name}: attribute scenario_toml does not hash to its scenario_hash (edited provenance)"
+        )
+    return found
 
 
 def _check_against(name, scenario, settings, grid, ref, ctl, attrs) -> None:
@@ -497,8 +559,13 @@ def _num(v) -> float:
 
 
 def describe_policy_file(path: str | Path) -> str:
-    """Human-readable summary of a policy file (``gpijax info``)."""
-    p = load_policy(path)  # validates the JSON attributes too
+    """Human-readable summary of a policy file (``gpijax info``).
+
+    Raises:
+        PolicyFileError: what :func:`load_policy` refuses, edited provenance included (the
+            scenario shown is the one that hashes to the file's ``scenario_hash``).
+    """
+    p = load_policy(path)  # validates the JSON attributes and the scenario's hash too
     g, a = p.grid, p.attrs
     settings = json.loads(a.get("settings_json", "{}"))
     hist = [h for h in json.loads(a.get("history_json", "[]")) if isinstance(h, dict)]

@@ -7,6 +7,7 @@ on stderr that names the culprit, no file at the target path and no temporary fi
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import json
 import os
@@ -25,7 +26,7 @@ from gpijax.cache import cache_path, solve_cached
 from gpijax.cli import main
 from gpijax.errors import GpijaxError, LimitError, OutputError, PolicyFileError
 from gpijax.policy_file import load_policy
-from gpijax.scenario import load_scenario
+from gpijax.scenario import dumps_toml, load_scenario
 from gpijax.settings import SolverSettings, parse_res
 
 TINY = [
@@ -685,14 +686,20 @@ def test_good_policy_served_with_the_requested_scenario(
 ):
     rc, out, err = cli(capsys, "info", policy)
     assert rc == 0 and "5x5x8" in out, err
-    # the file's scenario text is not what the controller uses: the requested scenario is
-    p = copy_and_edit(
-        policy, tmp_path / "odd.h5", _setattr("scenario_toml", "[robot]\ndt = 0.25\n")
-    )
+    # the file's episode is not what the controller uses: the requested scenario is (the
+    # episode is not part of the scenario hash, so this edit is no tampering)
+    other = dataclasses.replace(tiny, episode=dataclasses.replace(tiny.episode, steps=7))
+    p = copy_and_edit(policy, tmp_path / "odd.h5", _setattr("scenario_toml", dumps_toml(other)))
     tab = load_policy(p, scenario=tiny)
     assert tab.scenario == tiny
     rc, out, err = cli(capsys, "simulate", "--controller", "gpi", "--policy", p, *TINY, *SHORT)
     assert rc == 0 and "tracking_error" in out, err
+    # an edit of the physics is: refused with one line
+    bad = copy_and_edit(
+        policy, tmp_path / "edited.h5", _setattr("scenario_toml", "[robot]\ndt = 0.25\n")
+    )
+    with pytest.raises(PolicyFileError, match="edited provenance"):
+        load_policy(bad, scenario=tiny)
     # the episode is not part of what the policy depends on
     rc, out, err = cli(
         capsys,

@@ -1,3 +1,4 @@
+import re
 import subprocess
 import sys
 
@@ -157,3 +158,112 @@ def test_cache_folder_honours_xdg_and_list_clear(tmp_path, monkeypatch, capsys):
     assert "1 cached policy" in out and path.name in out
     assert main(["cache", "clear"]) == 0
     assert "removed 1 file" in capsys.readouterr().out and not path.exists()
+
+
+# ----------------------------------------------------------------------------- edited provenance
+
+
+def _set_scenario_toml(text):
+    def edit(f):
+        f.attrs["scenario_toml"] = text
+
+    return edit
+
+
+EDITED = "scenario_toml does not hash to its scenario_hash (edited provenance)"
+
+
+def _refused_everywhere(p, match, capsys, scenario=None):
+    """``load_policy``, ``describe_policy_file`` and ``gpijax info`` refuse ``p`` in one line."""
+    from gpijax.cli import main
+    from gpijax.policy_file import describe_policy_file
+
+    calls = [lambda: load_policy(p), lambda: describe_policy_file(p)]
+    if scenario is not None:
+        calls.append(lambda: load_policy(p, scenario=scenario))
+    for call in calls:
+        with pytest.raises(PolicyFileError, match=match) as info:
+            call()
+        msg = str(info.value)
+        assert msg.startswith(f"{p}: ") and "\n" not in msg, msg
+    assert main(["info", str(p)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and len(err.strip().splitlines()) == 1 and str(p) in err, err
+
+
+def test_edited_scenario_toml_refused(solved, tmp_path, copy_and_edit, capsys):
+    import h5py
+
+    s, _, path = solved
+    with h5py.File(path, "r") as f:
+        text = f.attrs["scenario_toml"]
+    assert "\nq = 50.0\n" in text
+    p = copy_and_edit(
+        path, tmp_path / "e.h5", _set_scenario_toml(text.replace("q = 50.0", "q = 5.0"))
+    )
+    _refused_everywhere(p, re.escape(EDITED), capsys, scenario=s)
+    # the unedited file still loads, with and without the scenario, and `info` shows it
+    assert load_policy(path).scenario == s
+    assert load_policy(path, scenario=s).scenario == s
+    from gpijax.policy_file import describe_policy_file
+
+    assert "lissajous reference" in describe_policy_file(path)
+
+
+def test_other_valid_scenario_toml_refused(solved, tmp_path, copy_and_edit, capsys):
+    from gpijax.scenario import dumps_toml
+
+    other = dumps_toml(Scenario().with_preset("seed"))
+    p = copy_and_edit(solved[2], tmp_path / "o.h5", _set_scenario_toml(other))
+    _refused_everywhere(p, r"\(edited provenance\)", capsys, scenario=solved[0])
+
+
+def test_unparsable_or_invalid_scenario_toml_refused(solved, tmp_path, copy_and_edit, capsys):
+    p = copy_and_edit(solved[2], tmp_path / "u.h5", _set_scenario_toml("[robot\ndt = 0.5\n"))
+    _refused_everywhere(
+        p, "scenario is unreadable: attribute scenario_toml is not valid TOML", capsys
+    )
+    p = copy_and_edit(solved[2], tmp_path / "i.h5", _set_scenario_toml("[robot]\ndt = -1.0\n"))
+    _refused_everywhere(p, "scenario_toml is not a valid scenario .*robot.dt", capsys)
+
+
+def test_missing_provenance_refused(solved, tmp_path, copy_and_edit, capsys):
+    for key in ("scenario_toml", "scenario_hash"):
+        p = copy_and_edit(
+            solved[2], tmp_path / f"{key}.h5", lambda f, k=key: f.attrs.__delitem__(k)
+        )
+        _refused_everywhere(p, f"attribute {key} is missing", capsys)
+
+
+def test_episode_edit_is_not_provenance(solved, tmp_path, copy_and_edit):
+    """The episode is not part of what the policy depends on (nor of its hash)."""
+    import h5py
+
+    with h5py.File(solved[2], "r") as f:
+        text = f.attrs["scenario_toml"]
+    p = copy_and_edit(
+        solved[2], tmp_path / "ep.h5", _set_scenario_toml(text.replace("steps = 240", "steps = 7"))
+    )
+    assert load_policy(p).scenario.episode.steps == 7
+
+
+def test_table_reference_checked_from_its_rows(tiny_scenario, tmp_path, copy_and_edit, capsys):
+    """A table reference's provenance is its rows in the file: the CSV may be gone."""
+    from gpijax.policy_file import describe_policy_file
+    from gpijax.scenario import load_scenario
+
+    csv = tmp_path / "ref.csv"
+    rows = tiny_scenario.reference_table()[:-1]
+    csv.write_text("x,y,theta\n" + "".join(f"{x!r},{y!r},{t!r}\n" for x, y, t in rows.tolist()))
+    s = load_scenario(overrides=['reference.kind="table"', f'reference.file="{csv}"'])
+    path = write_policy(tmp_path / "t.h5", solve(s, SMALL, verbose=False))
+    csv.unlink()
+    assert load_policy(path).scenario == s
+    assert load_policy(path, scenario=s, settings=SMALL).scenario == s
+    assert "table reference" in describe_policy_file(path)
+
+    def edit(f):
+        f["reference"][1, 0] += 0.01
+
+    p = copy_and_edit(path, tmp_path / "r.h5", edit)
+    _refused_everywhere(p, r"\(edited provenance\)", capsys)
