@@ -348,6 +348,125 @@ def bench_tracking(quick: bool) -> dict:
     return {"tracking": rows}
 
 
+# ----------------------------------------------------------------------------- multilevel
+
+MULTILEVEL_CHILD = """
+import json, sys, time
+import numpy as np
+from gpijax.scenario import Scenario
+from gpijax.settings import SolverSettings
+from gpijax.solver import solve
+from gpijax.multilevel import solve_multilevel
+
+mode, res, out = sys.argv[1], tuple(int(x) for x in sys.argv[2].split("x")), sys.argv[3]
+settings = SolverSettings(res=res)
+levels = []
+t0 = time.perf_counter()
+if mode == "cold":
+    sol = solve(Scenario(), settings)
+else:
+    sol = solve_multilevel(Scenario(), settings, level_callback=levels.append)
+wall = time.perf_counter() - t0
+np.save(out + ".value.npy", sol.value)
+np.save(out + ".policy.npy", sol.policy)
+print(json.dumps({
+    "wall_s": wall, "improvements": len(sol.history), "converged": sol.converged,
+    "sweeps": sum(h["eval_sweeps"] for h in sol.history),
+    "finest_s": sol.timings["total"], "levels": levels,
+}))
+"""
+
+
+def bench_multilevel(quick: bool) -> dict:
+    """Cold solve against coarse-to-fine (:func:`gpijax.multilevel.solve_multilevel`, default
+    levels: nodes halved per axis), each in a fresh process (compilation included).
+
+    Variants per grid: ``cold``; ``multilevel`` from an empty cache (the coarsest level solved
+    cold and cached, the others warm-started); ``multilevel_cached`` after every coarser level
+    was solved cold into a fresh cache (``gpijax solve``, timed apart as ``coarse_cold_s``), so
+    the finest coarse level is a cache hit. ``improvements`` counts the finest level's;
+    ``levels`` lists ``res:source:improvements`` per level. The finest solutions are compared
+    with the cold one (``max_rel_value_diff`` relative to ``max |V|``, ``policy_diff`` share).
+    """
+    from gpijax.multilevel import default_levels
+
+    cases = [(9, 9, 16)] if quick else [(31, 31, 60), (41, 41, 80)]
+    rows = []
+    for res in cases:
+        res_s = "x".join(map(str, res))
+        with tempfile.TemporaryDirectory() as tmp:
+            env = {"GPIJAX_CACHE": str(Path(tmp) / "cache")}
+
+            def child(mode, name, res_s=res_s, tmp=tmp, env=env):
+                out = str(Path(tmp) / name)
+                r = run_child([sys.executable, "-c", MULTILEVEL_CHILD, mode, res_s, out], env=env)
+                assert r["returncode"] == 0, r["stderr_tail"]
+                rec = json.loads(r["stdout_tail"].strip().splitlines()[-1])
+                rec["peak_rss_gib"] = r["peak_rss_gib"]
+                return rec, np.load(out + ".value.npy"), np.load(out + ".policy.npy")
+
+            cold, v_cold, p_cold = child("cold", "cold")
+            results = [("cold", cold, v_cold, p_cold, None)]
+            ml = child("multilevel", "ml")
+            results.append(("multilevel", *ml, None))
+            env["GPIJAX_CACHE"] = str(Path(tmp) / "cache2")  # a fresh cache: coarse levels cold
+            coarse_cold_s = 0.0
+            for lv in default_levels(res)[:-1]:
+                r = run_child(
+                    [*gpijax_cmd(), "solve", "--res", "x".join(map(str, lv)), "--quiet"], env=env
+                )
+                assert r["returncode"] == 0, r["stderr_tail"]
+                coarse_cold_s += r["wall_s"]
+            results.append(("multilevel_cached", *child("multilevel", "mlc"), coarse_cold_s))
+        scale = max(1.0, float(np.abs(v_cold).max()))
+        for variant, rec, v, p, coarse_s in results:
+            rows.append(
+                {
+                    "res": res_s,
+                    "variant": variant,
+                    "improvements": rec["improvements"],
+                    "levels": " ".join(
+                        f"{lv['res']}:{lv['source']}:{lv['improvements']}" for lv in rec["levels"]
+                    ),
+                    "level_improvements_total": sum(lv["improvements"] for lv in rec["levels"])
+                    or rec["improvements"],
+                    "sweeps": rec["sweeps"],
+                    "converged": rec["converged"],
+                    "wall_s": rec["wall_s"],
+                    "finest_s": rec["finest_s"],
+                    "coarse_cold_s": coarse_s,
+                    "speedup_vs_cold": cold["wall_s"] / rec["wall_s"],
+                    "peak_rss_gib": rec["peak_rss_gib"],
+                    "max_rel_value_diff": float(np.abs(v.astype(float) - v_cold).max() / scale),
+                    "policy_diff": float(np.mean(p != p_cold)),
+                    "level_records": rec["levels"],
+                }
+            )
+            print(table([rows[-1]], [c for c in rows[-1] if c != "level_records"]), flush=True)
+    print(
+        table(
+            rows,
+            [
+                "res",
+                "variant",
+                "improvements",
+                "levels",
+                "level_improvements_total",
+                "wall_s",
+                "finest_s",
+                "coarse_cold_s",
+                "speedup_vs_cold",
+                "max_rel_value_diff",
+                "policy_diff",
+            ],
+        )
+    )
+    return {"multilevel": rows}
+
+
+SECTIONS = SECTIONS + ("multilevel",)  # registered here, after the existing sections
+
+
 def main(argv=None) -> int:
     return section_main("gpi", SECTIONS, globals(), __doc__, argv)
 

@@ -110,3 +110,7 @@ __all__ = [
     "write_policy",
     "__version__",
 ]
+
+# coarse-to-fine solves (gpijax.multilevel; JAX is imported only when one runs)
+_LAZY["solve_multilevel"] = ("gpijax.multilevel", "solve_multilevel")
+__all__ += ["solve_multilevel"]

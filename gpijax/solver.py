@@ -377,6 +377,40 @@ class _Progress:
         return "[" + "#" * n + "." * (20 - n) + f"] {100 * frac:3.0f}%"
 
 
+def _initial(name: str, x, g, n_controls: int) -> np.ndarray | None:
+    """A warm-start array ``(T, NX, NY, NTH)`` checked and moved to the solver's layout
+    ``(T, NTH, NX, NY)`` (float32 values, int32 policies), or None; one-line errors naming it."""
+    if x is None:
+        return None
+    x = np.asarray(x)
+    if x.shape != g.shape:
+        raise GpijaxError(
+            f"{name}: expected shape {g.shape} (T, NX, NY, NTH) for this grid, got {x.shape}"
+        )
+    if name == "initial_policy":
+        if x.dtype.kind not in "iu":
+            raise GpijaxError(f"{name}: expected integer control indices, got dtype {x.dtype}")
+        if x.size and (x.min() < -1 or x.max() >= n_controls):
+            raise GpijaxError(
+                f"{name}: control indices must lie in 0..{n_controls - 1} (or -1 for none), "
+                f"got {x.min()}..{x.max()}"
+            )
+        x = x.astype(np.int32)
+    else:
+        if x.dtype.kind not in "iuf":
+            raise GpijaxError(f"{name}: expected real values, got dtype {x.dtype}")
+        x = x.astype(np.float32)
+        if not np.all(np.isfinite(x)):
+            raise GpijaxError(f"{name}: values must be finite (in float32)")
+    return np.ascontiguousarray(np.transpose(x, (0, 3, 1, 2)))
+
+
+def _warm_note(V0, pol0) -> str:
+    """The header's note of a warm start (empty for a cold solve)."""
+    parts = [n for n, x in (("value", V0), ("policy", pol0)) if x is not None]
+    return f", warm start ({' and '.join(parts)})" if parts else ""
+
+
 def solve(
     problem: Scenario | DiscreteMDP,
     settings: SolverSettings | None = None,
@@ -387,6 +421,8 @@ def solve(
     callback: Callable[[dict], None] | None = None,
     devices: int | None = None,
     scenario: Scenario | None = None,
+    initial_value: np.ndarray | None = None,
+    initial_policy: np.ndarray | None = None,
 ) -> Solution:
     """Solve the discretized problem by modified policy iteration (quiet unless asked).
 
@@ -405,6 +441,13 @@ def solve(
         callback: called with each iteration's record.
         devices: split the time axis over at most this many local devices (default: all).
         scenario: the scenario an MDP was built from (recorded in the solution's provenance).
+        initial_value: warm start ``(T, NX, NY, NTH)`` (the layout of ``Solution.value``), e.g.
+            a coarser solution prolonged by :func:`gpijax.multilevel.prolong`; default zero.
+            The loop starts from it where it would start from zero: the first improvement is
+            ``T V0`` and the stopping rule is unchanged.
+        initial_policy: warm start ``(T, NX, NY, NTH)`` control indices (``Solution.policy``'s
+            layout; ``-1`` for none, the default everywhere): the first improvement keeps these
+            actions where they tie the minimum and counts its changes against them.
 
     Returns:
         :class:`~gpijax.policy_file.Solution`, carrying ``scenario`` and ``settings``.
@@ -419,6 +462,8 @@ def solve(
         need = check_memory_for(scenario, settings, max_memory_gib)  # before any allocation
         mdp = build_mdp(scenario, settings)
     g = mdp.grid
+    V0 = _initial("initial_value", initial_value, g, mdp.n_controls)
+    pol0 = _initial("initial_policy", initial_policy, g, mdp.n_controls)
     n_dev = device_count(g.period, devices)
     prog = _Progress(progress_callback(progress, verbose), settings.tol, settings.max_iter)
     backend = jax.default_backend()
@@ -433,6 +478,7 @@ def solve(
             if backend == "cpu" and devices is None and _cpu_devices_missed()
             else ""
         )
+        + _warm_note(V0, pol0)
     )
     t0 = time.perf_counter()
     host_data, shape = kernel_data(mdp)
@@ -442,8 +488,9 @@ def solve(
     del host_data
     t_setup = time.perf_counter() - t0
     inner = (g.period, g.nth, g.nx, g.ny)
-    V = ops.put_values(np.zeros(inner, np.float32))
-    policy = ops.put_values(np.full(inner, -1, np.int32))
+    V = ops.put_values(np.zeros(inner, np.float32) if V0 is None else V0)
+    policy = ops.put_values(np.full(inner, -1, np.int32) if pol0 is None else pol0)
+    del V0, pol0
     timings = {"setup": t_setup, "improve": 0.0, "evaluate": 0.0}
     history: list[dict] = []
     converged = False
