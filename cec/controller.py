@@ -39,6 +39,7 @@ import dataclasses
 import numpy as np
 
 from gpijax.dynamics import error_displacement, tracking_error, wrap_angle
+from gpijax.safety import SafetyCheck
 from gpijax.scenario import Scenario
 
 from .nlp import (
@@ -85,6 +86,8 @@ class CECController:
         self.solver, self.layout, self.bounds = build_nlp(scenario, settings, value_fn)
         #: outer margins m_1..m_N of the prediction steps (m)
         self.margins = margin_sequence(settings, scenario)
+        #: the last-resort check of every returned control (the risk budget's first-step margin)
+        self.check = SafetyCheck(scenario.world, scenario.robot, settings.contact_probability)
         self.ref = scenario.reference_table()
         self.T = scenario.period
         # what depends on the time slice k mod T alone, once per slice (the reference is periodic)
@@ -97,6 +100,7 @@ class CECController:
         self.rescues = 0
         self.escapes = 0
         self.stopped_in_margin = 0
+        self.overrides = 0
         self.steps = 0
         self.iterations: list[int] = []
         self._x = None
@@ -386,6 +390,10 @@ class CECController:
         rb = self.scenario.robot
         v = min(max(float(u[0]), rb.v_min), rb.v_max)
         w = min(max(float(u[1]), rb.w_min), rb.w_max)
+        if self.settings.safety:
+            (v, w), replaced = self.check(state, (v, w))
+            v, w = float(v), float(w)
+            self.overrides += replaced
         if v < STOPPED_SPEED and self._clearance(state) < self.margins[0]:
             self.stopped_in_margin += 1
         return v, w
@@ -434,7 +442,8 @@ class CECController:
         return float(self.scenario.world.clearance(s[0], s[1]))
 
     def episode_stats(self) -> dict:
-        """Extra scores for the simulator: solver failures, iterations and stops of this episode.
+        """Extra scores for the simulator: solver failures, iterations, stops and last-resort
+        replacements (``safety_overrides``, :class:`gpijax.safety.SafetyCheck`) of this episode.
 
         ``stopped_in_margin`` counts the steps whose applied speed is below
         :data:`STOPPED_SPEED` while the robot's clearance to a disc is below the first-step
@@ -446,5 +455,6 @@ class CECController:
             "solver_rescues": int(self.rescues),
             "escapes": int(self.escapes),
             "stopped_in_margin": int(self.stopped_in_margin),
+            "safety_overrides": int(self.overrides),
             "solver_iter_mean": float(np.mean(it)) if it else 0.0,
         }

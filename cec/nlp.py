@@ -37,10 +37,15 @@ k = 1..N, with ``p_k = ē_k + r_k`` the predicted position and ``c_j, r_j`` the 
   std ``σ_k`` along the worst direction, ``σ_k² = k σ_p² + (v_max Δ σ_θ)² Σ_{j<k} j²``: the
   position noise's random walk plus the sideways drift of the heading noise)::
 
-      m_k = m_0 + κ σ_k,      ‖p_k - c_j‖² + S_{kj} ≥ (r_j + m_k)²,   S ≥ 0
+      m_k = z_p σ_1 + κ (σ_k − σ_1),      ‖p_k - c_j‖² + S_{kj} ≥ (r_j + m_k)²,   S ≥ 0
 
-  ``m_0`` is ``CECSettings.margin`` and ``κ`` is ``CECSettings.tightening``; ``κ = 0`` is the old
-  constant margin ``m_k = m_0``. The slack keeps a start inside the margin feasible.
+  ``z_p = Φ^{-1}(1 − p)`` with ``p`` the per-step contact probability
+  (``CECSettings.contact_probability``, the risk budget of :mod:`gpijax.safety`): the first step
+  keeps the margin beyond which one step of this robot's noise makes contact with probability
+  below ``p``, and ``κ`` (``CECSettings.tightening``, in standard deviations) grows it for the
+  later steps, which are planned again before they are reached. A fixed ``CECSettings.margin``
+  ``m_0`` gives the old rule ``m_k = m_0 + κ σ_k`` (``κ = 0``: the constant margin ``m_0``). The
+  slack keeps a start inside the margin feasible.
 - **hard inner margin** (``CECSettings.hard_margin``, default on), no slack, on the first
   prediction step only, relative to the current clearance ``d_{0j} = ‖p_0 - c_j‖ - r_j``::
 
@@ -101,6 +106,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from gpijax import safety
 from gpijax.dynamics import error_displacement
 from gpijax.scenario import Scenario
 
@@ -183,23 +189,22 @@ def position_noise_std(scenario: Scenario) -> float:
 
 
 def prediction_std(scenario: Scenario, horizon: int) -> np.ndarray:
-    """``σ_k``, k = 1..N: the std of the noise-free prediction's position error k steps ahead.
-
-    Open loop, along the worst direction: the position noise is a random walk (``k σ_p²``) and
-    the heading noise ``σ_θ`` of step ``i`` moves every later step sideways by ``v Δ`` per radian,
-    so ``k − i`` steps later by ``v Δ (k − i) w_θ``; with ``v = v_max``::
+    """``σ_k``, k = 1..N: the std of the noise-free prediction's position error k steps ahead
+    (:func:`gpijax.safety.prediction_std`)::
 
         σ_k² = k σ_p² + (v_max Δ σ_θ)² Σ_{j=1}^{k-1} j²
     """
-    rb = scenario.robot
-    k = np.arange(1, horizon + 1, dtype=float)
-    turn = rb.v_max * rb.dt * rb.noise_std[2]
-    return np.sqrt(k * position_noise_std(scenario) ** 2 + turn**2 * (k - 1) * k * (2 * k - 1) / 6)
+    return safety.prediction_std(scenario.robot, horizon)
 
 
 def margin_sequence(settings: CECSettings, scenario: Scenario) -> np.ndarray:
-    """Outer margins ``m_k = margin + κ σ_k`` of the prediction steps k = 1..N, shape ``(N,)``
-    (``σ_k`` from :func:`prediction_std`)."""
+    """Outer margins of the prediction steps k = 1..N, shape ``(N,)``: from the risk budget,
+    ``m_k = z_p σ_1 + κ (σ_k − σ_1)`` (:func:`gpijax.safety.margin_sequence`); with a fixed
+    ``margin`` (m), the old rule ``m_k = margin + κ σ_k`` (``σ_k`` from :func:`prediction_std`)."""
+    if settings.margin is None:
+        return safety.margin_sequence(
+            scenario.robot, settings.horizon, settings.tightening, settings.contact_probability
+        )
     return settings.margin + settings.tightening * prediction_std(scenario, settings.horizon)
 
 

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 from gpijax.errors import GpijaxError
+from gpijax.safety import CONTACT_PROBABILITY, check_probability
 
 SOLVERS = ("ipopt", "fatrop", "sqpmethod")
 LAYOUTS = ("stages", "blocks")
@@ -20,10 +21,11 @@ DETOUR_LEAD = 6
 class CECSettings:
     """Receding-horizon certainty-equivalent control.
 
-    The obstacle handling (see :mod:`cec.nlp` for the math) defaults to a margin tightened with
-    the prediction step, ``m_k = margin + tightening · σ_k`` (``σ_k`` the std of k steps of
-    noise, :func:`cec.nlp.prediction_std`) = 0.17 m at k = 1 (4.25 σ_p of the suite's 0.04 m noise:
-    what the next step's noise must not cross) growing to 0.24 m at k = 10, plus a stop cost, so
+    The obstacle handling (see :mod:`cec.nlp` for the math) defaults to margins sized from this
+    robot's noise by the risk budget (:mod:`gpijax.safety`), ``m_k = z_p σ_1 + κ (σ_k − σ_1)``
+    (``σ_k`` the std of k steps of noise, :func:`cec.nlp.prediction_std`; ``z_p`` the Gaussian
+    quantile of the per-step contact probability): 0.19 m at k = 1 for the default robot
+    (``z_p = 4.75`` at ``p = 10⁻⁶``, ``σ_p`` = 0.04 m) growing to 0.26 m at k = 10, plus a stop cost, so
     that the plan never parks next to a disc where noise can push it in (it cannot back away
     with ``v ≥ 0``). Chosen on the scenario suite, seeds 0..19 (README, "Choosing the defaults").
     :meth:`legacy` gives the old scheme (a constant soft 0.2 m margin, bare workspace).
@@ -38,11 +40,17 @@ class CECSettings:
             a given policy file's value) or ``gpi-table`` (a policy file's value table itself,
             multilinear: the 0.1.0 GPI terminal cost, a poor NLP cost).
         terminal_res: GPI grid ``(n_x, n_y, n_θ)`` of the obstacle-free solve behind ``gpi``.
-        margin: ``m_0`` (m), the soft safety margin added to each obstacle radius before the
-            tightening: constraints act on noise-free predictions, so noise needs room.
+        contact_probability: ``p``, the per-step risk budget: the first-step margin is
+            ``z_p σ_1`` with ``z_p = Φ^{-1}(1 − p)`` (:mod:`gpijax.safety`); also the threshold
+            of the last-resort check applied to every returned control (``safety``).
+        margin: ``None`` (default): margins from ``contact_probability``; a number ``m_0`` (m):
+            the old rule ``m_k = m_0 + κ σ_k`` with a constant part independent of the noise.
         tightening: κ, growth of the margin with the prediction step in units of ``σ_k``, the
             std of the prediction's position error k steps ahead (:func:`cec.nlp.prediction_std`;
-            ``σ_p √k`` for the position noise alone); 0: constant ``margin``.
+            ``σ_p √k`` for the position noise alone); 0: constant margins.
+        safety: check every returned control with :class:`gpijax.safety.SafetyCheck` and
+            replace one whose noise-free next position breaks the risk budget
+            (``safety_overrides``).
         hard_margin: inner margin ``h`` (m) of the first prediction step, enforced without slack
             and relative to the current clearance (``min(h, d_0 - σ_p/4)``, so always feasible);
             capped at ``m_1``, so ``inf`` (the default) is ``m_1`` itself; ``None`` for none.
@@ -92,7 +100,8 @@ class CECSettings:
     terminal: str = "quadratic"
     terminal_weight: float = 5.0
     terminal_res: tuple[int, int, int] = (21, 21, 40)
-    margin: float = 0.14
+    contact_probability: float = CONTACT_PROBABILITY
+    margin: float | None = None
     tightening: float = 0.75
     hard_margin: float | None = math.inf
     wall_margin: bool = True
@@ -113,6 +122,7 @@ class CECSettings:
     rescue: bool = True
     escape: bool = True
     warm_start: bool = True
+    safety: bool = True
 
     @property
     def effective_detour_period(self) -> int:
@@ -149,7 +159,7 @@ class CECSettings:
         # (field, flag in messages, strictly positive?, may be None): finite numbers only, but
         # hard_margin, whose default inf means "the first outer margin"
         numbers = (
-            ("margin", "--margin", False, False),
+            ("margin", "--margin", False, True),
             ("tightening", "tightening", False, False),
             ("hard_margin", "hard_margin", False, True),
             ("stop_weight", "stop_weight", False, False),
@@ -169,6 +179,7 @@ class CECSettings:
             if not (ok and (math.isfinite(value) or name == "hard_margin")):
                 kind = "a positive" if positive else "a non-negative"
                 raise GpijaxError(f"{flag} must be {kind} finite number, got {value}")
+        check_probability(self.contact_probability, "--contact-probability")
         if self.shooting not in ("multiple", "single"):
             raise GpijaxError(f"shooting must be 'multiple' or 'single', got {self.shooting!r}")
         if self.layout not in LAYOUTS:

@@ -26,6 +26,7 @@ from .fileio import (
     json_safe,
 )
 from .progress import print_progress
+from .safety import CONTACT_PROBABILITY, check_probability
 
 CONTROLLERS = ("simple", "gpi", "cec")
 CEC_SOLVERS = ("ipopt", "fatrop", "sqpmethod")  # cec.settings.SOLVERS (cec is imported lazily)
@@ -53,6 +54,14 @@ def _number(lo: float | None = None, hi: float | None = None, lo_open: bool = Fa
 
     parse.__name__ = "number"
     return parse
+
+
+def _probability(text: str) -> float:
+    """An argparse type: a contact probability in (0, 0.5)."""
+    try:
+        return check_probability(text, "value")
+    except GpijaxError as exc:
+        raise argparse.ArgumentTypeError(str(exc).replace("value must be", "must be")) from None
 
 
 def _integer(lo: int, hi: int):
@@ -321,7 +330,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--margin",
         type=_number(0.0),
         default=None,
-        help="CEC: obstacle safety margin in metres",
+        help="CEC: a fixed obstacle margin m_0 in metres (default: sized from the noise by "
+        "--contact-probability)",
+    )
+    sim.add_argument(
+        "--contact-probability",
+        type=_probability,
+        default=CONTACT_PROBABILITY,
+        help="both controllers: the per-step contact probability behind the safety margins "
+        f"(default {CONTACT_PROBABILITY:g})",
+    )
+    sim.add_argument(
+        "--no-safety",
+        dest="safety",
+        action="store_false",
+        help="both controllers: do not apply the last-resort check of the next position",
     )
 
     scn = sub.add_parser("scenario", help="show the resolved scenario", description=SCENARIO_HELP)
@@ -412,7 +435,14 @@ def make_controller(args, scenario):
                 devices=args.devices,
                 progress=None if getattr(args, "quiet", False) else print_progress,
             )
-        return LookupController(policy, mode=args.lookup, extend=args.extend, guard=args.guard)
+        return LookupController(
+            policy,
+            mode=args.lookup,
+            extend=args.extend,
+            guard=args.guard,
+            contact_probability=args.contact_probability,
+            safety=args.safety,
+        )
     from cec import CECController, CECSettings
 
     kw = {k: v for k, v in (("solver", args.solver), ("terminal", args.terminal)) if v is not None}
@@ -420,7 +450,7 @@ def make_controller(args, scenario):
         kw["horizon"] = args.horizon
     if args.margin is not None:
         kw["margin"] = args.margin
-    settings = CECSettings(**kw)
+    settings = CECSettings(**kw, contact_probability=args.contact_probability, safety=args.safety)
     return CECController(scenario, settings, policy_file=args.policy)
 
 

@@ -21,9 +21,12 @@ on it alone:
   with ``ℓ_s`` the tracking part of the stage cost
   (:meth:`~gpijax.scenario.Cost.tracking_cost`): the excess cost beyond the grid as if it
   persisted, so the lookahead steers back towards the grid instead of along its flat edge;
-- **guard** (``guard=True``): ``b(p') = clip((m - d(p')) / m, 0, ∞)`` where ``d`` is the distance
-  from the true next position to the nearest obstacle edge or workspace edge and ``m`` the solve's
-  obstacle margin, so obstacles and walls are seen everywhere, not only at grid nodes. The robot can
+- **guard** (``guard=True``): ``b(p') = clip((z_p - c(p')) / z_p, 0, ∞)`` where ``c`` is the
+  clearance of the true next position to the nearest obstacle or workspace edge in units of the
+  position noise's standard deviation along that edge's normal and ``z_p`` the risk budget's
+  quantile (:mod:`gpijax.safety`: ``z_p σ_n`` is the margin beyond which one step of noise makes
+  contact with probability below ``contact_probability``; 0.19 m for the default robot), so
+  obstacles and walls are seen everywhere, not only at grid nodes. The robot can
   always stop (``v = 0`` keeps ``p' = p``), so a next position outside the margin always exists
   unless noise has already pushed it in; then the ramp prefers the way out. Off the grid the
   guard also looks one full-speed step further along the new heading (discs only, weight
@@ -31,6 +34,8 @@ on it alone:
   way, and without this the robot parks at the margin facing the disc, where noise pushes it in.
 
 Steps whose error lies beyond the grid are counted (``clamped``; ``clamped_steps`` in the scores).
+Every control passes the last-resort check of :class:`~gpijax.safety.SafetyCheck` before it is
+returned (``safety=True``; replacements counted as ``safety_overrides``).
 
 Example (a policy file, or a :class:`~gpijax.policy_file.Solution` straight from ``solve``)::
 
@@ -46,6 +51,7 @@ import numpy as np
 from .dynamics import error_step, tracking_error
 from .errors import GpijaxError, PolicyFileError
 from .policy_file import PolicyTable, Solution, describe_policy_file, load_policy
+from .safety import CONTACT_PROBABILITY, SafetyCheck, normalized_clearance, position_stds
 from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE  # the one default (CLI, demo, notebooks)
 from .settings import LOOKUP_MODES as MODES
 from .settings import SolverSettings
@@ -66,11 +72,13 @@ class LookupController:
         mode: ``nearest``, ``multilinear`` or ``lookahead`` (:data:`DEFAULT_MODE`).
         extend: lookahead only: extend the value beyond the grid (module docstring).
         guard: lookahead only: penalise true next positions near obstacles and walls.
-        guard_margin: the guard's margin ``m`` in metres (default: the solve's obstacle margin,
-            at least three position-noise standard deviations).
+        guard_margin: the guard's margin in metres along the worst noise direction (default:
+            ``z_p max(σ_x, σ_y)`` from ``contact_probability``, :mod:`gpijax.safety`).
         refine: lookahead only: also search ``refine``-times finer controls around the best one
             (1 = the solved control table only).
         guard_ahead: weight of the guard's second step off the grid (0 switches it off).
+        contact_probability: the per-step risk budget ``p`` behind the guard and the check.
+        safety: apply the last-resort check (:class:`~gpijax.safety.SafetyCheck`).
     """
 
     def __init__(
@@ -82,6 +90,8 @@ class LookupController:
         guard_margin: float | None = None,
         refine: int = 1,
         guard_ahead: float = 0.25,
+        contact_probability: float = CONTACT_PROBABILITY,
+        safety: bool = True,
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -102,13 +112,17 @@ class LookupController:
         self.gamma = sc.cost.gamma
         self.cost = sc.cost
         try:
-            solved = table.settings
-            self.obstacle_cost, solved_margin = solved.obstacle_cost, solved.obstacle_margin
-        except PolicyFileError:  # a table without readable settings: the defaults' cost, no margin
-            self.obstacle_cost, solved_margin = SolverSettings().obstacle_cost, 0.0
+            self.obstacle_cost = table.settings.obstacle_cost
+        except PolicyFileError:  # a table without readable settings: the defaults' cost
+            self.obstacle_cost = SolverSettings().obstacle_cost
+        self.check = SafetyCheck(sc.world, sc.robot, contact_probability)
+        self.safety = bool(safety)
+        self._stds = position_stds(sc.robot)
         if guard_margin is None:
-            guard_margin = max(solved_margin, 3.0 * sc.robot.position_noise_std)
-        self.guard_margin = float(guard_margin)
+            self.guard_z = self.check.z
+        else:
+            self.guard_z = float(guard_margin) / max(self._stds)
+        self.guard_margin = self.guard_z * max(self._stds)
         self.R = np.asarray(sc.cost.R, dtype=float)
         self.stage_u = (table.controls**2) @ self.R
         self.refine = int(refine)
@@ -118,16 +132,17 @@ class LookupController:
         self._offsets = np.stack(np.meshgrid(j * h[0], j * h[1], indexing="ij"), -1).reshape(-1, 2)
         self._u_lo, self._u_hi = table.controls.min(axis=0), table.controls.max(axis=0)
         self._far = self.dt * self._u_hi[0]  # the guard's look-ahead: one full-speed step
-        self.clamped = 0
-        self.steps = 0
+        self.reset()
 
     def reset(self) -> None:
         self.clamped = 0
         self.steps = 0
+        self.overrides = 0
 
     def episode_stats(self) -> dict:
-        """Extra scores for the simulator: steps whose error lay beyond the grid."""
-        return {"clamped_steps": int(self.clamped)}
+        """Extra scores for the simulator: steps whose error lay beyond the grid, and controls
+        the last-resort check replaced."""
+        return {"clamped_steps": int(self.clamped), "safety_overrides": int(self.overrides)}
 
     def extended_value(self, t: int, e: np.ndarray) -> np.ndarray:
         """``Ṽ_t(e)`` for errors ``e`` of shape ``(..., 3)`` (multilinear inside, extended outside)."""
@@ -143,18 +158,14 @@ class LookupController:
         return v
 
     def barrier(self, px: np.ndarray, py: np.ndarray, walls: bool = True) -> np.ndarray:
-        """``b(p) = clip((m - d(p)) / m, 0, ∞)``: 0 beyond the margin, 1 at an edge, more inside.
+        """``b(p) = clip((z - c(p)) / z, 0, ∞)``: 0 beyond the margin, 1 at an edge, more inside.
 
-        ``d`` is the distance to the nearest disc edge, and to the nearest wall with ``walls``.
+        ``c`` is the clearance to the nearest disc edge, and to the nearest wall with ``walls``,
+        in units of the noise std along that edge's normal (:func:`~gpijax.safety.normalized_clearance`).
         """
-        d = self.world.clearance(px, py)
-        if walls:
-            x0, x1, y0, y1 = self.world.workspace
-            d = np.minimum(
-                d, np.minimum(np.minimum(px - x0, x1 - px), np.minimum(py - y0, y1 - py))
-            )
-        m = max(self.guard_margin, 1e-9)
-        return np.clip((m - d) / m, 0.0, None)
+        c = normalized_clearance(self.world, px, py, self._stds, walls=walls)
+        z = max(self.guard_z, 1e-9)
+        return np.clip((z - c) / z, 0.0, None)
 
     def control(self, k: int, state) -> tuple[float, float]:
         t = k % self.T
@@ -178,6 +189,9 @@ class LookupController:
             if self.refine > 1:
                 cand = np.clip(u + self._offsets, self._u_lo, self._u_hi)
                 u = self._best(t, state, e, off, cand, cand**2 @ self.R)
+        if self.safety:
+            u, replaced = self.check(state, u)
+            self.overrides += replaced
         return float(u[0]), float(u[1])
 
     def _best(self, t, state, e, off: bool, controls, stage_u) -> np.ndarray:
@@ -185,7 +199,7 @@ class LookupController:
         ref = self.table.reference
         nxt = error_step(e[None, :], controls, ref[t], ref[t + 1], self.dt)
         score = stage_u + self.gamma * self.extended_value(t + 1, nxt)
-        if self.guard and self.guard_margin > 0:
+        if self.guard and self.guard_z > 0:
             step = self.dt * controls[:, 0]
             px = state[0] + step * np.cos(state[2])
             py = state[1] + step * np.sin(state[2])

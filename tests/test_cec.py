@@ -132,9 +132,11 @@ def test_tightened_margins_follow_the_formula(scenario):
         for _, _, r in scenario.world.obstacles:
             assert np.any(np.isclose(lbg, (r + m) ** 2, rtol=0, atol=1e-12))
     default = CECController(scenario, CECSettings())
-    # the default: 0.14 + 0.75 σ_k, 0.17 m (4.25 σ_p) at k = 1, 0.24 m at k = 10
-    assert default.margins[0] == pytest.approx(0.17) and default.margins[-1] == pytest.approx(
-        0.238, abs=1e-3
+    # the default, from the risk budget p = 1e-6: z_p = 4.753424 (a normal table), so
+    # m_1 = z_p σ_1 = 0.190137 m and m_10 = m_1 + 0.75 (σ_10 - σ_1), σ_10² = 0.016 + 4e-6 · 285
+    assert default.margins[0] == pytest.approx(4.753424 * 0.04, abs=1e-6)
+    assert default.margins[-1] == pytest.approx(
+        4.753424 * 0.04 + 0.75 * (np.sqrt(0.016 + 4e-6 * 285) - 0.04), abs=1e-6
     )
     legacy = CECController(scenario, CECSettings.legacy())
     np.testing.assert_allclose(legacy.margins, 0.2)

@@ -31,7 +31,7 @@ def policy():
 
 def test_nearest_node_lookup_by_hand(policy):
     s, tab = policy
-    ctrl = LookupController(tab, "nearest")
+    ctrl = LookupController(tab, "nearest", safety=False)  # the table as solved
     ref = s.reference_at(7)
     # exactly on the reference at step 107 (t = 7): the node (5, 5, 10) of slice 7
     u = ctrl.control(107, ref.copy())
@@ -76,7 +76,7 @@ def test_lookahead_at_nodes_is_the_solvers_greedy_policy(tmp_path):
     T, S = g.period, g.states_per_slice
     V = tab.value.reshape(-1).astype(float)
     Q = arr["stage_cost"] + arr["gamma"] * np.sum(arr["prob"] * V[arr["next_index"]], axis=-1)
-    ctrl = LookupController(tab, "lookahead", extend=False, guard=False)
+    ctrl = LookupController(tab, "lookahead", extend=False, guard=False, safety=False)
     ref = s.reference_table()
     worst = 0.0
     for t in range(T):
@@ -100,7 +100,7 @@ def test_off_grid_state_steers_back_and_guard_sees_obstacles(policy):
     ext = LookupController(tab, "lookahead", guard=False)
     v, w = ext.control(0, state)
     assert v >= 0.9
-    assert ext.episode_stats() == {"clamped_steps": 1}
+    assert ext.episode_stats() == {"clamped_steps": 1, "safety_overrides": 0}
     # clamped, the value is flat in position beyond the edge: it has no reason to go full speed
     flat = LookupController(tab, "lookahead", extend=False, guard=False)
     assert flat.control(0, state)[0] < v
@@ -114,7 +114,7 @@ def test_off_grid_state_steers_back_and_guard_sees_obstacles(policy):
     v, w = guarded.control(0, state)
     nxt = state[:2] + s.robot.dt * v * np.array([np.cos(state[2]), np.sin(state[2])])
     assert s2.world.clearance(*nxt) >= guarded.guard_margin
-    unguarded = LookupController(tab2, "lookahead", guard=False)
+    unguarded = LookupController(tab2, "lookahead", guard=False, safety=False)
     v0, _ = unguarded.control(0, state)
     nxt0 = state[:2] + s.robot.dt * v0 * np.array([1.0, 0.0])
     assert s2.world.clearance(*nxt0) < guarded.guard_margin  # the test would fail without it

@@ -1,0 +1,187 @@
+"""The risk budget (gpijax.safety): margins from the robot's own noise, and the last-resort check.
+
+Oracles: a normal table for the quantiles, hand-computed clearances, and Monte Carlo contact
+frequencies of the simulator's own noise model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from cec import CECController, CECSettings
+from gpijax.errors import GpijaxError
+from gpijax.safety import (
+    SafetyCheck,
+    first_step_margin,
+    margin_sequence,
+    normalized_clearance,
+    z_score,
+)
+from gpijax.scenario import Robot, Scenario, World
+
+
+def test_z_score_against_a_normal_table():
+    # one-sided quantiles Φ^{-1}(1 - p) from a printed table
+    for p, z in ((0.5 - 1e-12, 0.0), (0.158655, 1.0), (0.0013499, 3.0), (1e-6, 4.753424)):
+        assert z_score(p) == pytest.approx(z, abs=2e-5)
+    for bad in (0.0, 0.5, -1.0, 2.0, "x", None):
+        with pytest.raises(GpijaxError, match="contact_probability"):
+            z_score(bad)
+
+
+def test_normalized_clearance_by_hand():
+    world = World(workspace=(-3.0, 3.0, -2.0, 2.0), obstacles=((1.0, 0.0, 0.5),))
+    stds = (0.1, 0.02)  # anisotropic: x noise 5x the y noise
+    # 0.2 m right of the disc edge along +x: its normal is x, σ_n = 0.1 -> 2.0; the right wall
+    # is 1.3 m away (13 σ_x), the others further in σ
+    assert normalized_clearance(world, 1.7, 0.0, stds) == pytest.approx(2.0)
+    # 0.2 m above the disc edge along +y: σ_n = 0.02 -> 10; the top wall is 1.3 m / 0.02 = 65
+    assert normalized_clearance(world, 1.0, 0.7, stds) == pytest.approx(10.0)
+    # on the diagonal: σ_n = sqrt((0.1² + 0.02²) / 2)
+    d = 0.3
+    p = np.array([1.0, 0.0]) + (0.5 + d) * np.array([1.0, 1.0]) / math.sqrt(2.0)
+    want = d / math.sqrt((0.1**2 + 0.02**2) / 2)
+    assert normalized_clearance(world, *p, stds) == pytest.approx(want)
+    # near the bottom wall, far from the disc: (y - y0) / σ_y; walls=False ignores it
+    assert normalized_clearance(world, -2.0, -1.99, stds) == pytest.approx(0.01 / 0.02)
+    assert normalized_clearance(world, -2.0, -1.99, stds, walls=False) > 10
+    # inside the disc: negative
+    assert normalized_clearance(world, 1.2, 0.0, stds) == pytest.approx(-0.3 / 0.1)
+
+
+def test_margins_follow_the_noise():
+    """Change the noise and the margins of both controllers change as the formula says."""
+    base = Scenario()
+    noisy = dataclasses.replace(
+        base, robot=dataclasses.replace(base.robot, dt=0.25, noise_std=(0.06, 0.03, 0.02))
+    )
+    z = 4.753424  # Φ^{-1}(1 - 1e-6)
+    for s, sp in ((base, 0.04), (noisy, 0.06)):
+        rb = s.robot
+        assert first_step_margin(rb, 1e-6) == pytest.approx(z * sp, rel=1e-6)
+        # σ_k² = k σ_p² + (v_max Δ σ_θ)² Σ_{j<k} j², by hand for k = 1..4
+        turn = rb.v_max * rb.dt * rb.noise_std[2]
+        sig = np.sqrt([k * sp**2 + turn**2 * sq for k, sq in ((1, 0), (2, 1), (3, 5), (4, 14))])
+        want = z * sp + 0.75 * (sig - sp)
+        np.testing.assert_allclose(margin_sequence(rb, 4, 0.75, 1e-6), want, rtol=1e-6)
+        ctrl = CECController(s, CECSettings(horizon=4))
+        np.testing.assert_allclose(ctrl.margins, want, rtol=1e-6)
+    # a fixed margin keeps the old rule, independent of the risk budget
+    fixed = CECController(noisy, CECSettings(horizon=4, margin=0.1, tightening=0.0))
+    np.testing.assert_allclose(fixed.margins, 0.1)
+
+
+def test_first_step_margin_has_the_contact_probability_it_promises():
+    """Monte Carlo with the simulator's noise: a robot whose noise-free next position sits at
+    the first-step margin from a wall crosses it with probability p (p = 1e-2 so that 200 000
+    draws resolve it)."""
+    from gpijax.dynamics import unicycle_step
+
+    rb = Robot(noise_std=(0.05, 0.02, 0.01))
+    p = 1e-2
+    m = z_score(p) * 0.05  # the x wall sees σ_x
+    state = np.array([3.0 - m, 0.0, 0.0])  # facing the wall x = 3, standing still (v = 0)
+    w = np.random.default_rng(0).normal(size=(200_000, 3)) * np.asarray(rb.noise_std)
+    nxt = np.array([unicycle_step(state, np.zeros(2), rb.dt, noise=wi)[0] for wi in w[:20_000]])
+    freq_small = np.mean(nxt > 3.0)
+    freq = np.mean(state[0] + w[:, 0] > 3.0)  # the same model, vectorised, more draws
+    assert freq == pytest.approx(p, rel=0.07)  # binomial sd ~ 2.2 % of p
+    assert freq_small == pytest.approx(p, rel=0.25)
+
+
+def _check(world, robot=None):
+    return SafetyCheck(world, robot or Robot(), 1e-6)
+
+
+def test_check_next_to_a_disc():
+    world = World(obstacles=((0.0, 0.0, 0.5),))
+    chk = _check(world)
+    m = chk.z * 0.04  # 0.190 m
+    # 0.4 m from the disc edge, facing it: full speed would end 0.1 m from it (inside m)
+    state = np.array([-0.9, 0.0, 0.0])
+    u, replaced = chk(state, (1.0, 0.3))
+    assert replaced
+    nxt = state[:2] + 0.5 * u[0] * np.array([1.0, 0.0])
+    assert world.clearance(*nxt) >= m - 1e-9
+    assert u[0] > 0  # it still drives (up to the margin), it does not stop
+    # the same state facing away: nothing to replace
+    away = np.array([-0.9, 0.0, math.pi])
+    assert chk(away, (1.0, 0.3)) == (pytest.approx(np.array([1.0, 0.3])), False)
+    # pushed inside the margin by noise (0.1 m from the edge), facing the centre: it may not get
+    # closer, and no turn within one step frees a full-speed step, so it stops where it is
+    inside = np.array([-0.6, 0.0, 0.0])
+    u, replaced = chk(inside, (0.5, 0.0))
+    assert replaced and u[0] == 0.0
+    # the same place heading 60° off the centre: full speed would get closer (0.057 m from the
+    # edge, by hand); the replacement does not get closer and turns away (+ω), after which a
+    # full-speed step is admissible
+    slant = np.array([-0.6, 0.0, math.pi / 3])
+    assert world.clearance(-0.6 + 0.25, 0.5 * math.sin(math.pi / 3)) == pytest.approx(
+        math.sqrt(0.35**2 + 0.75 * 0.25) - 0.5
+    )
+    u, replaced = chk(slant, (1.0, 0.0))
+    nxt = slant[:2] + 0.5 * u[0] * np.array([math.cos(slant[2]), math.sin(slant[2])])
+    assert replaced and world.clearance(*nxt) >= 0.1 - 1e-9 and u[1] > 0
+
+
+def test_check_in_a_corner():
+    world = World(obstacles=())
+    chk = _check(world)
+    # 0.25 m from two walls at the lower right corner, facing into it
+    state = np.array([2.75, -2.75, -math.pi / 4])
+    u, replaced = chk(state, (1.0, 0.0))
+    assert replaced
+    nxt = state[:2] + 0.5 * u[0] * np.array([math.cos(state[2]), math.sin(state[2])])
+    assert normalized_clearance(world, *nxt, (0.04, 0.04)) >= chk.z - 1e-9
+    # a robot that cannot stop (v_min > 0) gets the control with the most clearance
+    fast = Robot(v_min=0.5)
+    chk2 = _check(world, fast)
+    at = np.array([2.9, -2.9, -math.pi / 4])
+    u, replaced = chk2(at, (1.0, 0.0))
+    cand = at[:2] + 0.5 * u[0] * np.array([math.cos(at[2]), math.sin(at[2])])
+    assert replaced and u[0] == 0.5  # the slowest speed is the best it can do
+    assert normalized_clearance(world, *cand, (0.04, 0.04)) < chk2.z  # none was admissible
+
+
+def test_both_controllers_count_overrides():
+    """The reference passes 0.1 m from a disc: a GPI table solved without it (served in its
+    world, guard off) and a CEC whose NLP keeps no margin both plan the next position there;
+    the check replaces their controls (the next position keeps the first-step margin), counts
+    them, and leaves them alone with ``safety=False``."""
+    from gpijax.cache import solve_cached
+    from gpijax.lookup import LookupController
+    from gpijax.scenario import dumps_toml
+    from gpijax.settings import SolverSettings
+
+    s = Scenario()
+    ref = s.reference_at(0)  # heading +y
+    obst = (float(ref[0]) + 0.5, float(ref[1]) + 0.4, 0.4)  # 0.1 m beside the path
+    s2 = dataclasses.replace(s, world=dataclasses.replace(s.world, obstacles=(obst,)))
+    tab, _ = solve_cached(s, SolverSettings(res=(5, 5, 8), controls=(3, 3)))
+    tab2 = dataclasses.replace(
+        tab, attrs={**tab.attrs, "scenario_toml": dumps_toml(s2)}, requested=s2
+    )
+    heading = np.array([math.cos(ref[2]), math.sin(ref[2])])
+    m = z_score(1e-6) * 0.04
+
+    def clearance_after(v):
+        return float(s2.world.clearance(*(ref[:2] + 0.5 * v * heading)))
+
+    made = (
+        lambda safety: LookupController(tab2, "nearest", guard=False, safety=safety),
+        lambda safety: CECController(s2, CECSettings.legacy(horizon=3, margin=0.0, safety=safety)),
+    )
+    for make in made:
+        raw = make(False)
+        assert clearance_after(raw.control(0, ref.copy())[0]) < m  # it would go there
+        assert raw.episode_stats()["safety_overrides"] == 0
+        ctrl = make(True)
+        v, _ = ctrl.control(0, ref.copy())
+        assert clearance_after(v) >= m - 1e-9 and v > 0
+        assert ctrl.episode_stats()["safety_overrides"] == 1
+        ctrl.reset()
+        assert ctrl.episode_stats()["safety_overrides"] == 0
