@@ -9,6 +9,11 @@
   and controller, with ``tracking_error / floor``; the floor is the best noise-free whole-episode
   plan (:mod:`benchmarks.floor`), computed once and cached.
 
+- ``stress``: both controllers' defaults on 1000 seeds of every suite scenario (seeds
+  10000.., ``$GPIJAX_STRESS_SEEDS`` to change the count; quick: 20): collision and outside steps,
+  the smallest clearance to a disc and to a wall, and the 0.1 % quantile of each run's smallest
+  clearance.
+
 GPI policies come from the cache (``gpijax solve`` defaults, 21x21x40); a cold run solves them
 first (about 12 s each on 2 cores). Writes ``benchmarks/results/suite_<section>.json``.
 """
@@ -23,7 +28,7 @@ import numpy as np
 
 from benchmarks.common import RESULTS, machine, section_main, table
 
-SECTIONS = ("choose_gpi", "choose_cec", "report")
+SECTIONS = ("choose_gpi", "choose_cec", "report", "stress")
 FLOOR_MARGIN = 0.1  # the GPI solve's obstacle margin: plans may pass obstacles at 0.1 m
 
 # Alternatives measured by `choose_gpi`: (scenario overrides, solver settings, lookup options).
@@ -31,6 +36,9 @@ FLOOR_MARGIN = 0.1  # the GPI solve's obstacle margin: plans may pass obstacles 
 OLD_COST = ["cost.q=50.0", "cost.qh=0.0", "cost.qn=0.0"]  # the 0.1.0 `tuned` preset
 GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "default": ([], {}, {}),
+    "contact probability 1e-5": ([], {}, {"contact_probability": 1e-5}),
+    "no last-resort check": ([], {}, {"safety": False}),
+    "guard 0.12 m, no check (2026-12-18)": ([], {}, {"guard_margin": 0.12, "safety": False}),
     "qn=0 (0.1.0 cost)": (OLD_COST, {}, {}),
     "qn=0, clamp, no guard (0.1.0)": (OLD_COST, {}, {"extend": False, "guard": False}),
     "no extension": ([], {}, {"extend": False}),
@@ -41,8 +49,11 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
 }
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),
+    "contact probability 1e-5": ([], {"contact_probability": 1e-5}),
+    "no last-resort check": ([], {"safety": False}),
+    "margin 0.14, no check (2026-12-18)": ([], {"margin": 0.14, "safety": False}),
     "ipopt": ([], {"solver": "ipopt"}),
-    "margin 0.17 (previous default)": ([], {"margin": 0.17}),
+    "margin 0.17": ([], {"margin": 0.17}),
     "margin 0.12": ([], {"margin": 0.12}),
     "face_weight 30": ([], {"face_weight": 30.0}),
     "detour recheck (2026-12-14)": ([], {"detour_recheck": True}),
@@ -98,7 +109,7 @@ def _row(name: str, controller: str, result: dict, floor: float) -> dict:
         "min_clearance": min(r["min_clearance"] for r in runs),
         "step_ms_median": float(np.median([r["step_ms_mean"] for r in runs])),
     }
-    for key in ("clamped_steps", "stopped_in_margin", "solver_failures"):
+    for key in ("clamped_steps", "stopped_in_margin", "solver_failures", "safety_overrides"):
         if any(key in r for r in runs):
             row[key] = mean(key)
     return row
@@ -186,12 +197,23 @@ def _choose(section: str, quick: bool, gpi: dict, cec: dict) -> dict:
     return {"seeds": list(_seeds(section, quick)), "rows": rows, "summary": summary}
 
 
+def _selected(variants: dict) -> dict:
+    """``variants``, or those named in ``$GPIJAX_SUITE_VARIANTS`` (labels separated by ";")."""
+    names = [n.strip() for n in os.environ.get("GPIJAX_SUITE_VARIANTS", "").split(";") if n.strip()]
+    if not names:
+        return variants
+    unknown = [n for n in names if n not in variants]
+    if len(unknown) == len(names):
+        raise SystemExit(f"GPIJAX_SUITE_VARIANTS: none of {names} is a variant here")
+    return {n: variants[n] for n in names if n in variants}
+
+
 def bench_choose_gpi(quick: bool) -> dict:
-    return _choose("choose_gpi", quick, GPI_VARIANTS, {})
+    return _choose("choose_gpi", quick, _selected(GPI_VARIANTS), {})
 
 
 def bench_choose_cec(quick: bool) -> dict:
-    return _choose("choose_cec", quick, {}, CEC_VARIANTS)
+    return _choose("choose_cec", quick, {}, _selected(CEC_VARIANTS))
 
 
 def bench_report(quick: bool) -> dict:
@@ -235,6 +257,75 @@ def bench_report(quick: bool) -> dict:
         "provenance": provenance,
         **extra,
     }
+
+
+STRESS_FIRST_SEED = 10_000
+
+
+def _stress_row(name: str, controller: str, world, episodes: list) -> dict:
+    """Safety figures of many episodes: per run the smallest clearance to the free space's edge
+    (discs and walls), then the worst run and the 0.1 % quantile over runs."""
+    x0, x1, y0, y1 = world.workspace
+    disc, wall, overrides, collisions, outside = [], [], [], 0, 0
+    for ep in episodes:
+        px, py = ep.states[1:, 0], ep.states[1:, 1]
+        disc.append(float(np.min(world.clearance(px, py))))
+        wall.append(
+            float(np.min(np.minimum(np.minimum(px - x0, x1 - px), np.minimum(py - y0, y1 - py))))
+        )
+        overrides.append(ep.scores.get("safety_overrides", 0))
+        collisions += ep.scores["collision_steps"]
+        outside += ep.scores["outside_steps"]
+    edge = np.minimum(disc, wall)
+    return {
+        "scenario": name,
+        "controller": controller,
+        "seeds": len(episodes),
+        "collision_steps": int(collisions),
+        "outside_steps": int(outside),
+        "seeds_colliding": int(np.sum(edge < 0)),
+        "min_disc_clearance": float(np.min(disc)),
+        "min_wall_clearance": float(np.min(wall)),
+        "min_clearance": float(np.min(edge)),
+        "q001_clearance": float(np.quantile(edge, 0.001)),
+        "safety_overrides_mean": float(np.mean(overrides)),
+    }
+
+
+def bench_stress(quick: bool) -> dict:
+    """Both controllers' defaults on many seeds of every suite scenario (module docstring)."""
+    from cec import CECController, CECSettings
+    from gpijax.lookup import LookupController
+    from gpijax.scenario import load_scenario
+    from gpijax.scenarios import SUITE
+    from gpijax.simulation import simulate
+
+    n = 20 if quick else int(os.environ.get("GPIJAX_STRESS_SEEDS", "1000"))
+    seeds = range(STRESS_FIRST_SEED, STRESS_FIRST_SEED + n)
+    only = os.environ.get("GPIJAX_SUITE_ONLY", "")
+    rows = []
+    for name in SUITE:
+        s = load_scenario(name)
+        makers = []
+        if only != "cec":
+            tab, _ = _policy(s, {})
+            makers.append(("gpi", LookupController(tab)))
+        if only != "gpi":
+            makers.append(("cec", CECController(s, CECSettings())))
+        for label, ctrl in makers:
+            t0 = time.perf_counter()
+            eps = [simulate(s, ctrl, seed=seed) for seed in seeds]
+            row = _stress_row(name, label, s.world, eps)
+            rows.append(row)
+            print(
+                f"{name:15s} {label:4s} {n} seeds: collision steps {row['collision_steps']}, "
+                f"outside {row['outside_steps']}, min clearance {row['min_clearance']:.3f} m "
+                f"(0.1 % quantile {row['q001_clearance']:.3f}), overrides/run "
+                f"{row['safety_overrides_mean']:.2f}  [{time.perf_counter() - t0:.0f} s]",
+                flush=True,
+            )
+    print(table(rows, list(rows[0])))
+    return {"seeds": [seeds.start, seeds.stop - 1], "rows": rows}
 
 
 def main(argv=None) -> int:

@@ -29,6 +29,9 @@ SUITE: tuple[str, ...] = (
     "far-start",
     "narrow-passage",
     "disc-between",
+    "corner-start",
+    "agile-noisy",
+    "slippery-slow",
 )
 
 
