@@ -10,7 +10,9 @@
   plan (:mod:`benchmarks.floor`), computed once and cached.
 
 - ``stress``: both controllers' defaults on 1000 seeds of every suite scenario (seeds
-  10000.., ``$GPIJAX_STRESS_SEEDS`` to change the count; quick: 20): collision and outside steps,
+  10000.., ``$GPIJAX_STRESS_SEEDS`` to change the count, ``$GPIJAX_STRESS_SCENARIOS`` (names
+  separated by ";") for a share of the suite, e.g. one per core with ``--tag``; quick: 20):
+  collision and outside steps,
   the smallest clearance to a disc and to a wall, and the 0.1 % quantile of each run's smallest
   clearance.
 
@@ -38,6 +40,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "default": ([], {}, {}),
     "contact probability 1e-5": ([], {}, {"contact_probability": 1e-5}),
     "no last-resort check": ([], {}, {"safety": False}),
+    "solve margin 0.19 m": ([], {"obstacle_margin": 0.19}, {}),
     "guard 0.12 m, no check (2026-12-18)": ([], {}, {"guard_margin": 0.12, "safety": False}),
     "qn=0 (0.1.0 cost)": (OLD_COST, {}, {}),
     "qn=0, clamp, no guard (0.1.0)": (OLD_COST, {}, {"extend": False, "guard": False}),
@@ -303,8 +306,9 @@ def bench_stress(quick: bool) -> dict:
     n = 20 if quick else int(os.environ.get("GPIJAX_STRESS_SEEDS", "1000"))
     seeds = range(STRESS_FIRST_SEED, STRESS_FIRST_SEED + n)
     only = os.environ.get("GPIJAX_SUITE_ONLY", "")
+    names = [n for n in os.environ.get("GPIJAX_STRESS_SCENARIOS", "").split(";") if n] or SUITE
     rows = []
-    for name in SUITE:
+    for name in names:
         s = load_scenario(name)
         makers = []
         if only != "cec":

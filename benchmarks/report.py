@@ -102,7 +102,7 @@ def _suite_docs() -> list[dict]:
     return [d for d in (_load(n)[0] for n in SUITE_RESULTS) if d]
 
 
-SUITE_RESULTS = ("suite_report", "suite_choose_gpi", "suite_choose_cec")
+SUITE_RESULTS = ("suite_report", "suite_choose_gpi", "suite_choose_cec", "suite_stress")
 
 
 def _suite_sections() -> list[tuple[str, str]]:
@@ -121,7 +121,9 @@ def _suite_sections() -> list[tuple[str, str]]:
             + (f" {report['merged']}." if report.get("merged") else "")
             + "\n\n"
             + table(
-                report["rows"], COLUMNS + ["clamped_steps", "stopped_in_margin", "step_ms_median"]
+                report["rows"],
+                COLUMNS
+                + ["clamped_steps", "stopped_in_margin", "safety_overrides", "step_ms_median"],
             )
             + "\n\nOver the suite:\n\n"
             + table(report["summary"], list(report["summary"][0]))
@@ -139,10 +141,23 @@ def _suite_sections() -> list[tuple[str, str]]:
             " the suite table above reports on other seeds).\n\n"
             + table(choose["summary"], list(choose["summary"][0]))
             + "\n\nPer scenario:\n\n"
-            + table(choose["rows"], COLUMNS + ["clamped_steps", "stopped_in_margin"])
+            + table(
+                choose["rows"],
+                COLUMNS + ["clamped_steps", "stopped_in_margin", "safety_overrides"],
+            )
         )
         title = f"Choosing the {which.upper()} defaults on the suite" + _tag(qch)
         out.append((title, body))
+    stress, qs = _load("suite_stress")
+    if stress:
+        first, last = stress["seeds"]
+        body = (
+            f"Seeds {first}..{last} ({last - first + 1} per scenario and controller), package"
+            " defaults (`python -m benchmarks.bench_suite --only stress`). Clearances in metres to"
+            " the free space's edge; `q001_clearance`: the 0.1 % quantile of each run's smallest"
+            " clearance (discs and walls).\n\n" + table(stress["rows"], list(stress["rows"][0]))
+        )
+        out.append(("Stress: many seeds of every suite scenario" + _tag(qs), body))
     return out
 
 

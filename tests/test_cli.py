@@ -171,3 +171,22 @@ def test_cli_cec_choices_match_the_settings():
     from gpijax.cli import CEC_SOLVERS, CEC_TERMINALS
 
     assert set(CEC_SOLVERS) == set(SOLVERS) and set(CEC_TERMINALS) == set(TERMINALS)
+
+
+def test_safety_flags_reach_both_controllers():
+    """--contact-probability and --no-safety reach the controllers' settings (not only the
+    parser): the CEC's first-step margin is z_p σ_p and the lookup's guard z_p."""
+    from gpijax.cli import build_parser, make_controller
+    from gpijax.safety import z_score
+    from gpijax.scenario import Scenario
+
+    s = Scenario()
+    argv = ["simulate", "--controller", "cec", "--horizon", "3", "--contact-probability", "1e-3"]
+    cec = make_controller(build_parser().parse_args(argv + ["--no-safety"]), s)
+    assert cec.settings.contact_probability == 1e-3 and cec.settings.safety is False
+    assert cec.margins[0] == pytest.approx(3.090232 * 0.04, abs=1e-6)  # Φ^{-1}(0.999) = 3.090232
+    argv = ["simulate", "--controller", "gpi", "--res", "5x5x8", "--controls", "3x3"]
+    gpi = make_controller(build_parser().parse_args(argv + ["--contact-probability", "1e-4"]), s)
+    assert gpi.guard_z == pytest.approx(z_score(1e-4)) and gpi.safety is True
+    assert gpi.guard_z == pytest.approx(3.719016, abs=1e-6)  # Φ^{-1}(1 - 1e-4)
+    assert make_controller(build_parser().parse_args(argv + ["--no-safety"]), s).safety is False
