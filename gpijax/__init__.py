@@ -14,7 +14,9 @@ The public API, importable from the package itself::
   hash), :func:`solve_cached`;
 - policy files: :func:`write_policy`, :func:`load_policy`, :class:`PolicyTable`;
 - control and simulation: :class:`LookupController` (:data:`DEFAULT_MODE`),
-  :class:`SimpleController`, :func:`simulate`, :func:`run_seeds`.
+  :class:`SimpleController`, :func:`simulate`, :func:`run_seeds`;
+- safety: :data:`CONTACT_PROBABILITY` (the risk budget both controllers size their margins
+  from) and :class:`SafetyCheck` (the last-resort check), :mod:`gpijax.safety`.
 
 Only :func:`solve` (and the modules :mod:`gpijax.solver`, :mod:`gpijax.mdp`,
 :mod:`gpijax.transitions`) import JAX, on first use: ``import gpijax`` and the lookup path
@@ -30,6 +32,7 @@ __version__ = "0.1.0"
 
 from .controllers import Controller, SimpleController  # noqa: E402
 from .errors import GpijaxError, PolicyFileError, ScenarioError  # noqa: E402
+from .safety import CONTACT_PROBABILITY, SafetyCheck  # noqa: E402
 from .scenario import (  # noqa: E402
     COST_PRESETS,
     Circle,
@@ -77,6 +80,7 @@ def __dir__():
 
 
 __all__ = [
+    "CONTACT_PROBABILITY",
     "COST_PRESETS",
     "DEFAULT_MODE",
     "MODES",
@@ -93,6 +97,7 @@ __all__ = [
     "PolicyFileError",
     "PolicyTable",
     "Robot",
+    "SafetyCheck",
     "Scenario",
     "ScenarioError",
     "SimpleController",
