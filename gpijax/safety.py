@@ -24,7 +24,8 @@ planned next position must keep
 
 from every edge: :func:`z_score` is ``z_p`` (4.75 at the default ``p = 10⁻⁶``), and
 :func:`normalized_clearance` measures clearances in units of the ``σ_n`` of their own edge
-(discs: ``n`` from the centre; walls: ``σ_x`` for the x-walls, ``σ_y`` for the y-walls), so
+(discs: ``n`` from the centre; boxes and polygons: ``n`` from the nearest boundary point;
+walls: ``σ_x`` for the x-walls, ``σ_y`` for the y-walls), so
 anisotropic noise is handled exactly. :func:`first_step_margin` is the worst direction's
 ``z_p max(σ_x, σ_y)`` (a scalar margin, as the CEC's disc constraints need).
 
@@ -40,12 +41,17 @@ The CEC's margins are ``m_k = z_p σ_1 + κ (σ_k − σ_1)``: the first step ca
 and the later steps, which are planned again before they are reached, grow by ``κ`` standard
 deviations of the extra prediction error (``CECSettings.tightening``, dimensionless).
 
-**Last-resort check** (:func:`safe_control`). Before a controller returns ``u``, its noise-free
+**Last-resort check** (:class:`SafetyCheck`). Before a controller returns ``u``, its noise-free
 next position ``p'(u)`` is checked: it must be at ``z_p`` or more (normalised clearance), or,
 where noise has already pushed the robot inside that margin, not closer than it is now. A control
 that fails is replaced by the admissible control nearest to it (in units of the control ranges),
 preferring those after which one more full-speed step along the new heading would also be
-admissible (so a robot stopped facing an obstacle turns rather than waits there for the noise);
+admissible (so a robot stopped facing an obstacle turns rather than waits there for the noise).
+Where the robot is already inside the margin, the replacement is instead the *safest* way out:
+the admissible control whose next position followed by one full-speed step along its new heading
+keeps the most clearance (counted up to ``z_p``; the nearest to the proposal among equals), so
+that a robot pushed in turns and drives out rather than waiting beside the obstacle while the
+noise's random walk carries it in;
 ``v = 0`` keeps ``p' = p`` and always passes, and only a robot that cannot stop (``v_min > 0``)
 may find no admissible control, when the one that maximises the normalised clearance of ``p'`` is
 returned. Each replacement is counted (``safety_overrides`` in the scores).
@@ -65,6 +71,7 @@ from statistics import NormalDist
 
 import numpy as np
 
+from . import shapes
 from .errors import GpijaxError
 
 #: The default per-step contact probability of both controllers.
@@ -120,7 +127,10 @@ def normalized_clearance(
     """Clearance to the nearest obstacle or wall edge in units of that edge's normal noise std.
 
     For a disc ``(c, r)`` the signed distance ``‖p − c‖ − r`` over ``σ_n`` with ``n`` the unit
-    vector from ``c`` to ``p``; for the walls (with ``walls``) ``(p_x − x_0)/σ_x`` and so on.
+    vector from ``c`` to ``p``; for a box or polygon its signed distance ``d(p)`` over ``σ_n`` with
+    ``n`` the unit outward normal at the nearest boundary point (the direction from that point to
+    ``p``, :func:`gpijax.shapes.signed_distance_and_normal`), ``σ_n = sqrt(σ_x² n_x² + σ_y² n_y²)``;
+    for the walls (with ``walls``) ``(p_x − x_0)/σ_x`` and so on.
     Negative inside an obstacle or outside the workspace; ``inf`` with nothing to measure.
     Vectorised over ``px``, ``py``.
     """
@@ -137,6 +147,9 @@ def normalized_clearance(
         sn = np.sqrt((sx * dx / safe) ** 2 + (sy * dy / safe) ** 2)
         sn = np.where(dist > 1e-12, sn, max(sx, sy))
         out = np.minimum(out, (dist - r) / sn)
+    for v in world.shapes:
+        d, nx, ny = shapes.signed_distance_and_normal(px, py, v)
+        out = np.minimum(out, d / np.sqrt((sx * nx) ** 2 + (sy * ny) ** 2))
     return out
 
 
@@ -153,12 +166,22 @@ class SafetyCheck:
         world: the scenario's :class:`~gpijax.scenario.World`.
         robot: the scenario's :class:`~gpijax.scenario.Robot` (noise, limits, time step).
         contact_probability: the per-step risk budget ``p``.
-        candidates: speeds and turn rates searched for a replacement (``n × n`` nodes over the
+        n: speeds and turn rates searched for a replacement (``n × n`` nodes over the
             control box, plus the proposed ω at every speed).
+        escape: inside the margin, replace a failing control by the safest way out (module
+            docstring) instead of the nearest admissible control.
     """
 
-    def __init__(self, world, robot, contact_probability: float = CONTACT_PROBABILITY, n: int = 21):
+    def __init__(
+        self,
+        world,
+        robot,
+        contact_probability: float = CONTACT_PROBABILITY,
+        n: int = 21,
+        escape: bool = True,
+    ):
         self.world, self.robot = world, robot
+        self.escape = bool(escape)
         self.z = z_score(contact_probability)
         self.stds = position_stds(robot)
         self.dt = float(robot.dt)
@@ -199,12 +222,19 @@ class SafetyCheck:
         ok = c >= need - 1e-12
         if not ok.any():  # a robot that cannot stop: the most clearance there is
             return cand[int(np.argmax(c))], True
-        # prefer controls after which a full-speed step along the new heading is admissible
-        # too: a robot stopped facing an obstacle turns instead of waiting there for the noise
+        # the clearance after one more full-speed step along the new heading: a robot stopped
+        # facing an obstacle should turn rather than wait there for the noise
         th = state[2] + self.dt * cand[:, 1]
         fx = cx + self.dt * self.hi[0] * np.cos(th)
         fy = cy + self.dt * self.hi[0] * np.sin(th)
-        ahead = self.clearance(fx, fy) >= need - 1e-12
+        c_ahead = self.clearance(fx, fy)
         dist = np.sum(((cand - u) / self.scale) ** 2, axis=-1)
-        pick = ok & ahead if np.any(ok & ahead) else ok
+        if need < self.z and self.escape:
+            # inside the margin already: the way out with the most clearance ahead (up to the
+            # margin itself; the nearest to the proposal among equals), not the smallest change
+            score = np.where(ok, np.minimum(c_ahead, self.z), -np.inf)
+            pick = score >= score.max() - 1e-9
+        else:
+            ahead = ok & (c_ahead >= need - 1e-12)
+            pick = ahead if np.any(ahead) else ok
         return cand[int(np.argmin(np.where(pick, dist, np.inf)))], True

@@ -127,6 +127,16 @@ def test_check_next_to_a_disc():
     nxt = slant[:2] + 0.5 * u[0] * np.array([math.cos(slant[2]), math.sin(slant[2])])
     assert replaced and world.clearance(*nxt) >= 0.1 - 1e-9 and u[1] > 0
 
+    # inside the margin the replacement is the safest way out: after it, a full-speed step along
+    # the new heading keeps more clearance than after the smallest change (escape=False)
+    def after(uu):
+        p1 = slant[:2] + 0.5 * uu[0] * np.array([math.cos(slant[2]), math.sin(slant[2])])
+        th = slant[2] + 0.5 * uu[1]
+        return world.clearance(*(p1 + 0.5 * np.array([math.cos(th), math.sin(th)])))
+
+    near, _ = SafetyCheck(world, Robot(), 1e-6, escape=False)(slant, (1.0, 0.0))
+    assert after(u) > after(near) + 0.05 and after(u) >= chk.z * 0.04  # out to the margin
+
 
 def test_check_in_a_corner():
     world = World(obstacles=())
