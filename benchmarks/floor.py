@@ -21,6 +21,10 @@ subject to
 - the Euler unicycle ``x_{k+1} = x_k + Δ (v_k \cos θ_k, v_k \sin θ_k, ω_k)`` (k = 0..K-1),
 - ``v_min ≤ v_k ≤ v_max``, ``ω_min ≤ ω_k ≤ ω_max``,
 - ``‖p_k - c_j‖² ≥ (r_j + m + δ)²`` for every disc ``(c_j, r_j)`` and k = 1..K,
+- ``s_j(p_k) ≥ m + δ`` for every box and polygon, with ``s_j`` the CEC's smooth maximum of its
+  edges' half-planes (:func:`cec.nlp.polygon_margin`, smoothing :data:`SHAPE_SMOOTHING`):
+  ``s_j ≤`` the signed distance, conservative by at most the smoothing and near the vertices, so
+  for boxes and polygons the floor is a slightly worse plan than the exact margin would allow,
 - ``p_k`` inside the workspace shrunk by ``δ``, k = 1..K.
 
 Here ``\tilde α`` is the reference heading unwrapped along the episode (``np.unwrap``) and θ is a
@@ -43,7 +47,8 @@ each along two continuation paths, every stage warm-started from the previous on
 - ``direct``: the full problem with ``ε`` decreasing through :data:`EPS_SCHEDULE`
   (1e-2 → 1e-4; IPOPT stalls at ε = 1e-4 from a cold start, since the optimum sits exactly on
   the reference, at the kink of the norm, for many steps);
-- ``grow``: the discs grown from radius 0 to ``r_j + m`` (:data:`GROW`) at the first ε, then the
+- ``grow``: the discs grown from radius 0 to ``r_j + m`` (:data:`GROW`; boxes and polygons from
+  about their centre to the margin ``m``, :func:`_stage_bounds`) at the first ε, then the
   same ε decrease: a trajectory is pushed off the reference to the near side of each disc, which
   escapes local minima that the direct path falls into (on ``default`` at m = 0.2: 21.08 against
   21.32 from the best direct solve).
@@ -73,11 +78,13 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from cec.nlp import polygon_margin, shape_planes
 from gpijax.controllers import SimpleController
 from gpijax.dynamics import tracking_error, unicycle_step, wrap_angle
 from gpijax.fileio import atomic_write_text
 from gpijax.scenario import Scenario, dumps_toml, load_scenario, to_dict
 from gpijax.scores import score_episode
+from gpijax.shapes import smooth_margin
 from gpijax.simulation import simulate
 
 from .common import RESULTS, table, write_result
@@ -94,6 +101,9 @@ EPS_SCHEDULE = (1e-2, 1e-3, 3e-4, 1e-4)
 GROW = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: Extra clearance from discs and workspace edges, so rounding never makes the replay collide.
 GUARD = 1e-6
+#: ``δ`` (m) of the smooth half-plane margin of boxes and polygons (:func:`cec.nlp.polygon_margin`,
+#: the CEC's default ``CECSettings.shape_smoothing``): the floor keeps ``s_j(p) ≥ m + GUARD``.
+SHAPE_SMOOTHING = 0.01
 #: Initial guesses, and continuation paths from each (see the module docstring).
 INITS = ("reference", "simple")
 PATHS: dict[str, tuple[tuple[float, float], ...]] = {
@@ -187,11 +197,16 @@ def _build(scenario: Scenario, refs: np.ndarray, x0: np.ndarray, margin: float, 
         g.append(X[:, k + 1] - nxt)
         lbg += [0.0] * 3
         ubg += [0.0] * 3
+    planes = shape_planes(world)
     for k in range(1, K + 1):
         p = X[:2, k]
         for cx, cy, rad in world.obstacles:
             g.append((p[0] - cx) ** 2 + (p[1] - cy) ** 2)
             lbg.append((rad + margin + GUARD) ** 2)
+            ubg.append(ca.inf)
+        for nrm, off in planes:  # boxes and polygons: the CEC's smooth half-plane margin
+            g.append(polygon_margin(p, nrm, off, SHAPE_SMOOTHING))
+            lbg.append(margin + GUARD)
             ubg.append(ca.inf)
         e = X[:, k] - refs[k]
         f += ca.sqrt(ca.sumsqr(e) + eps**2)
@@ -244,15 +259,33 @@ def _initial_guesses(scenario: Scenario, refs: np.ndarray, x0: np.ndarray) -> di
     return {"reference": (Xa, Ua), "simple": (Xb, ep.controls.copy())}
 
 
+def _shape_depths(scenario: Scenario) -> np.ndarray:
+    """``ρ_j = −s_j(c_j) ≥ 0`` per box and polygon: how deep its vertex mean ``c_j`` lies by its
+    smooth margin (:func:`cec.nlp.polygon_margin`), the bound at which the ``grow`` path starts."""
+    world = scenario.world
+    return np.array(
+        [
+            -float(smooth_margin(*v.mean(axis=0), nrm, off, SHAPE_SMOOTHING))
+            for v, (nrm, off) in zip(world.shapes, shape_planes(world), strict=True)
+        ]
+    )
+
+
 def _stage_bounds(bounds: dict, scenario: Scenario, margin: float, scale: float) -> dict:
-    """``bounds`` with the disc constraints of radius ``scale (r_j + m + δ)``."""
+    """``bounds`` with the disc constraints of radius ``scale (r_j + m + δ)`` and the box and
+    polygon constraints ``s_j(p) ≥ scale (m + δ) − (1 − scale) ρ_j`` (:func:`_shape_depths`: from
+    the shape shrunk to about its centre at ``scale = 0`` to the full margin at 1)."""
     K = scenario.episode.steps
     obs = scenario.world.obstacles
-    if not obs or scale == 1.0:
+    if not scenario.world.has_obstacles or scale == 1.0:
         return bounds
     radii = scale * np.array([r + margin + GUARD for _, _, r in obs])
+    row = radii**2
+    if scenario.world.shapes:
+        shape_lb = scale * (margin + GUARD) - (1.0 - scale) * _shape_depths(scenario)
+        row = np.concatenate([row, shape_lb])
     lbg = bounds["lbg"].copy()
-    lbg[3 * K :] = np.tile(radii**2, K)
+    lbg[3 * K :] = np.tile(row, K)
     return {**bounds, "lbg": lbg}
 
 
@@ -324,7 +357,7 @@ def floor_plan(scenario: Scenario, margin: float = 0.1, max_iter: int = 3000) ->
         Xg, Ug = guesses[guess]
         w0 = np.clip(np.concatenate([Xg.ravel(), Ug.ravel()]), bounds["lbx"], bounds["ubx"])
         for pname, path in PATHS.items():
-            if pname == "grow" and not scenario.world.obstacles:
+            if pname == "grow" and not scenario.world.has_obstacles:
                 continue
             name = f"{guess}/{pname}"
             t0 = time.perf_counter()

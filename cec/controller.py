@@ -15,11 +15,20 @@ with the reference already beyond the disc no detour is triggered, and a parked 
 by noise. Rescue: when every solve of a step fails, IPOPT solves the same NLP from the stopping
 plan (:meth:`CECController.stop_guess`, feasible), then from the warm start (``solver_rescues``).
 
+Boxes and polygons take part in all of this like discs (obstacle indices: the discs first, then
+the boxes and polygons of :attr:`gpijax.scenario.World.shapes`), through the NLP's smooth margin
+``s_j`` (:func:`cec.nlp.polygon_margin`, ``≤`` the signed distance): a box or polygon is crossed
+where ``s_j(r) < m_i``; the plan passes it on one side when its nearest point lies on that side of
+every vertex; a detour guess moves the reference points sideways out of it (closed form, as each
+half-plane value is linear in the step); an escape turns along it from its outward normal at the
+nearest boundary point.
+
 Robust closed loop: when the solver fails or stops at its iteration limit, the controller returns
 the next control of the previous plan (shifted by one step), else a safe stop ``(v_min, 0)``,
 counts the failure (``failures``) and goes on; a fallback control that would take the robot
-closer to a disc while inside the first-step margin gets ``v = v_min`` (it keeps turning). It also counts the steps it applied a near-zero
-speed inside the first-step margin of a disc (``stopped_in_margin``): with ``v ≥ 0`` a robot parked
+closer to an obstacle while inside the first-step margin gets ``v = v_min`` (it keeps turning). It
+also counts the steps it applied a near-zero speed inside the first-step margin of an obstacle
+(``stopped_in_margin``): with ``v ≥ 0`` a robot parked
 there cannot back away when noise pushes it in, so a good setting keeps this near 0.
 
 Example::
@@ -38,6 +47,7 @@ import dataclasses
 
 import numpy as np
 
+from gpijax import shapes
 from gpijax.dynamics import error_displacement, tracking_error, wrap_angle
 from gpijax.safety import SafetyCheck
 from gpijax.scenario import Scenario
@@ -46,6 +56,7 @@ from .nlp import (
     build_nlp,
     margin_sequence,
     position_noise_std,
+    shape_planes,
     stage_bounds,
     terminal_interpolant,
 )
@@ -54,6 +65,8 @@ from .terminal import gpi_terminal
 
 #: Applied speeds below this (m/s) count as stopped for the ``stopped_in_margin`` statistic.
 STOPPED_SPEED = 0.05
+#: Largest sideways step (m per m along the reference) of a detour guess round a box or polygon.
+DETOUR_SLOPE = 1.0
 
 
 def _add_iterations(iters: int, stats: dict) -> int:
@@ -90,6 +103,9 @@ class CECController:
         self.check = SafetyCheck(scenario.world, scenario.robot, settings.contact_probability)
         self.ref = scenario.reference_table()
         self.T = scenario.period
+        #: obstacle j < n_discs is disc j, obstacle n_discs + i box or polygon i (World.shapes)
+        self.n_discs = len(scenario.world.obstacles)
+        self._planes = shape_planes(scenario.world)
         # what depends on the time slice k mod T alone, once per slice (the reference is periodic)
         self._crossed = self._crossed_table()
         self._slice_params = self._slice_param_table()
@@ -111,6 +127,12 @@ class CECController:
         self._last_detour: int | None = None
 
     # ------------------------------------------------------------------ helpers
+    def shape_margin(self, i: int, px, py) -> np.ndarray:
+        """The NLP's smooth margin ``s_i(p)`` of box or polygon ``i`` (:func:`cec.nlp.polygon_margin`
+        in NumPy; ``≤`` its signed distance), vectorised over ``px``, ``py``."""
+        nrm, off = self._planes[i]
+        return shapes.smooth_margin(px, py, nrm, off, self.settings.shape_smoothing)
+
     def parameters(self, k: int, e0: np.ndarray) -> np.ndarray:
         """The NLP's parameter vector of step ``k`` (:mod:`cec.nlp`): ``e_0``, then the slice's
         row of :meth:`_slice_param_table`."""
@@ -168,24 +190,36 @@ class CECController:
         return np.array(out).reshape(-1, 3)
 
     def _parked_beside(self, state, x, stats) -> int | None:
-        """The disc whose first-step margin the robot is inside while the plan's first speed is
-        below :data:`STOPPED_SPEED` (``None`` if not parked, or the solve failed)."""
+        """The obstacle (disc, box or polygon; index as in :attr:`n_discs`) whose first-step margin
+        the robot is inside while the plan's first speed is below :data:`STOPPED_SPEED` (``None``
+        if not parked, or the solve failed)."""
         if not self._ok(x, stats) or self.layout.split(x)[0][0, 0] >= STOPPED_SPEED:
             return None
         s = np.asarray(state, dtype=float)
         for j, (cx, cy, rad) in enumerate(self.scenario.world.obstacles):
             if np.hypot(s[0] - cx, s[1] - cy) - rad < self.margins[0]:
                 return j
+        for i in range(len(self._planes)):
+            if self.shape_margin(i, s[0], s[1]) < self.margins[0]:
+                return self.n_discs + i
         return None
 
     def escape_guess(self, k: int, state, j: int, side: float) -> np.ndarray:
-        """A guess that leaves disc ``j``: turn (at most ``ω_max``) to the heading along the disc
-        (tangent ``side = +1`` counter-clockwise, ``-1`` clockwise, tilted 30° outwards), then
-        drive on at half the top speed; errors predicted, slacks feasible."""
+        """A guess that leaves obstacle ``j``: turn (at most ``ω_max``) to the heading along it
+        (tangent ``side = +1`` counter-clockwise, ``-1`` clockwise, tilted 30° outwards; the
+        outward direction is from a disc's centre, or a box's or polygon's outward normal at its
+        nearest boundary point), then drive on at half the top speed; errors predicted, slacks
+        feasible."""
         s = np.asarray(state, dtype=float)
         rb, dt, N = self.scenario.robot, self.scenario.robot.dt, self.settings.horizon
-        cx, cy, _ = self.scenario.world.obstacles[j]
-        out = np.arctan2(s[1] - cy, s[0] - cx)
+        if j < self.n_discs:
+            cx, cy, _ = self.scenario.world.obstacles[j]
+            out = np.arctan2(s[1] - cy, s[0] - cx)
+        else:  # the outward normal at the nearest boundary point
+            _, nx, ny = shapes.signed_distance_and_normal(
+                s[0], s[1], self.scenario.world.shapes[j - self.n_discs]
+            )
+            out = np.arctan2(float(ny), float(nx))
         goal = out + side * np.deg2rad(60.0)  # tangent (90°) tilted 30° outwards
         u, th = np.zeros((N, 2)), float(s[2])
         for i in range(N):
@@ -207,34 +241,43 @@ class CECController:
         return self.layout.pack(u, e, self.feasible_slacks(k, e), e0)
 
     def feasible_slacks(self, k: int, e: np.ndarray) -> np.ndarray:
-        """Slacks ``(N, n_obs)`` that make the soft disc rows of the predicted errors ``e_1..e_N``
-        hold: ``max(0, (r_j + m_i)² − ‖p_i − c_j‖²)``, so an initial guess starts feasible there."""
+        """Slacks ``(N, n_obs)`` that make the soft obstacle rows of the predicted errors
+        ``e_1..e_N`` hold: ``max(0, (r_j + m_i)² − ‖p_i − c_j‖²)`` for a disc, ``max(0, m_i − s_j(p_i))``
+        for a box or polygon, so an initial guess starts feasible there."""
         N = self.settings.horizon
         p = e[:, :2] + self.ref[(k + np.arange(1, N + 1)) % self.T, :2]
-        out = np.zeros((N, len(self.scenario.world.obstacles)))
+        out = np.zeros((N, self.layout.n_obs))
         for j, (cx, cy, rad) in enumerate(self.scenario.world.obstacles):
             d2 = (p[:, 0] - cx) ** 2 + (p[:, 1] - cy) ** 2
             out[:, j] = np.maximum(0.0, (rad + self.margins) ** 2 - d2)
+        for i in range(len(self._planes)):
+            out[:, self.n_discs + i] = np.maximum(0.0, self.margins - self.shape_margin(i, *p.T))
         return out
 
     def crossed_discs(self, k: int) -> list[int]:
-        """Discs whose margin ``r_j + m_i`` the reference ``r_{k+i}`` enters for some i = 1..N
-        (the slice's row of :meth:`_crossed_table`)."""
+        """Obstacles whose margin the reference ``r_{k+i}`` enters for some i = 1..N (discs:
+        ``r_j + m_i``; boxes and polygons: ``s_j < m_i``; the slice's row of
+        :meth:`_crossed_table`; indices as in :attr:`n_discs`)."""
         return list(self._crossed[k % self.T])
 
     def _crossed_table(self) -> list[list[int]]:
-        """Per time slice t, the discs whose margin the reference ``r_{t+i}``, i = 1..N, enters."""
+        """Per time slice t, the obstacles whose margin the reference ``r_{t+i}``, i = 1..N, enters."""
         N, T = self.settings.horizon, self.T
         r = self.ref[(np.arange(T)[:, None] + np.arange(1, N + 1)) % T, :2]  # (T, N, 2)
         inside = [
             np.any(np.hypot(r[..., 0] - cx, r[..., 1] - cy) < rad + self.margins, axis=1)
             for cx, cy, rad in self.scenario.world.obstacles
         ]
+        inside += [
+            np.any(self.shape_margin(i, r[..., 0], r[..., 1]) < self.margins, axis=1)
+            for i in range(len(self._planes))
+        ]
         return [[j for j in range(len(inside)) if inside[j][t]] for t in range(T)]
 
     def plan_side(self, k: int, x: np.ndarray, discs: list[int]) -> float:
         """The side (+1 left, -1 right of the reference) on which plan ``x`` passes all of
-        ``discs``, or 0 if it passes them on different sides or not clearly on one."""
+        ``discs`` (obstacle indices: discs, boxes, polygons), or 0 if it passes them on different
+        sides or not clearly on one."""
         e = self.layout.split(x)[1]
         if e is None:
             return 0.0
@@ -243,6 +286,9 @@ class CECController:
         p = e[:, :2] + ref[:, :2]
         sides = set()
         for j in discs:
+            if j >= self.n_discs:  # a box or polygon: beside all of its vertices, or undecided
+                sides.add(self._shape_side(j - self.n_discs, p, ref))
+                continue
             cx, cy, rad = self.scenario.world.obstacles[j]
             i = int(np.argmin(np.hypot(p[:, 0] - cx, p[:, 1] - cy)))
             nu = np.array([-np.sin(ref[i, 2]), np.cos(ref[i, 2])])
@@ -250,13 +296,52 @@ class CECController:
             sides.add(float(np.sign(lateral)) if abs(lateral) >= rad else 0.0)
         return sides.pop() if len(sides) == 1 else 0.0
 
+    def _shape_side(self, i: int, p: np.ndarray, ref: np.ndarray) -> float:
+        """The side of box or polygon ``i`` that the plan positions ``p`` ``(N, 2)`` pass it on: at
+        the plan point nearest to it (by its smooth margin), ``+1`` if that point is left of every
+        vertex along the reference's left normal ``ν``, ``-1`` if right of every vertex, else 0
+        (the disc rule ``|lateral| ≥ r`` with the polygon's extent along ``ν``)."""
+        n = int(np.argmin(self.shape_margin(i, p[:, 0], p[:, 1])))
+        nu = np.array([-np.sin(ref[n, 2]), np.cos(ref[n, 2])])
+        lateral = (p[n] - self.scenario.world.shapes[i]) @ nu  # (n_vertices,)
+        if np.all(lateral > 0):
+            return 1.0
+        return -1.0 if np.all(lateral < 0) else 0.0
+
+    def _shape_detour_points(self, pts, ref, side: float, sigma_p: float) -> np.ndarray:
+        """The detour points ``pts`` ``(N, 2)`` moved sideways past every box and polygon.
+
+        Point ``i`` moves along ``side · ν_i`` by the least ``λ_i ≥ 0`` that takes some half-plane
+        value ``n_jᵀ p − b_j`` (linear in ``λ``) to ``m_i + σ_p + δ`` (so ``s ≥ m_i + σ_p``); then
+        the steps are ramped, ``λ_i ← max_l (λ_l − DETOUR_SLOPE |a_i − a_l|)`` with ``a`` the
+        distance along the reference, so that the guess leaves the reference before a face across
+        the path and rejoins it after (a unicycle cannot follow a sideways jump).
+        """
+        nu = np.stack([-np.sin(ref[1:, 2]), np.cos(ref[1:, 2])], -1)  # (N, 2)
+        along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(ref[1:, :2], axis=0).T))])
+        big = self.margins + sigma_p + self.settings.shape_smoothing
+        for nrm, off in self._planes:
+            lam = np.zeros(len(pts))
+            for i in range(len(pts)):
+                z = nrm @ pts[i] - off
+                rate = side * (nrm @ nu[i])
+                up = rate > 1e-9
+                if z.max() < big[i] and np.any(up):
+                    lam[i] = max(0.0, float(np.min((big[i] - z[up]) / rate[up])))
+            lam = np.max(lam[None, :] - DETOUR_SLOPE * np.abs(along[:, None] - along[None, :]), 1)
+            pts = pts + side * np.maximum(lam, 0.0)[:, None] * nu
+        return pts
+
     def detour_guess(self, k: int, state, side: float) -> np.ndarray:
-        """An initial guess that follows the reference but passes every disc on side ``side``.
+        """An initial guess that follows the reference but passes every obstacle on side ``side``.
 
         The reference points ``r_i`` inside ``r_j + m_i + σ_p`` of a disc are moved onto that
         circle, keeping their along-track coordinate ``a = (r_i - c_j)ᵀ t_i`` and taking the
         lateral one ``side · sqrt(R² - a²)`` along the reference's left normal ``ν_i``
-        (``side = +1`` left, ``-1`` right); controls and errors follow from the points.
+        (``side = +1`` left, ``-1`` right); a point whose largest half-plane value of a box or
+        polygon is below ``m_i + σ_p + δ`` moves along ``side · ν_i`` until it is not (the least
+        such step, closed form: each half-plane value is linear in it). Controls and errors follow
+        from the points.
         """
         s = np.asarray(state, dtype=float)
         N, T, dt = self.settings.horizon, self.T, self.scenario.robot.dt
@@ -274,6 +359,8 @@ class CECController:
                 if np.hypot(*d) < big:
                     a = float(np.clip(d @ t, -big, big))
                     pts[i] = c + a * t + side * np.sqrt(big**2 - a**2) * nu
+        if self._planes:
+            pts = self._shape_detour_points(pts, ref, side, sigma_p)
         # track the points with the unicycle: speed along the heading, turn towards the next
         # point; the errors are the NLP's own prediction of these controls (zero gaps)
         e0 = tracking_error(s, ref[0])
@@ -424,7 +511,7 @@ class CECController:
         return float(stats.get("sol", {}).get("f", np.inf))
 
     def _safe_fallback(self, state, u) -> np.ndarray:
-        """The fallback control, with ``v = v_min`` if its next position gets closer to a disc
+        """The fallback control, with ``v = v_min`` if its next position gets closer to an obstacle
         than the robot is now while inside the first-step margin (the old plan may not fit the
         state noise has put the robot in)."""
         s = np.asarray(state, dtype=float)
@@ -437,7 +524,8 @@ class CECController:
         return u
 
     def _clearance(self, state) -> float:
-        """Distance from the robot's position to the nearest disc edge (``inf`` without discs)."""
+        """Signed distance from the robot's position to the nearest obstacle edge (disc, box or
+        polygon: :meth:`gpijax.scenario.World.clearance`; ``inf`` without obstacles)."""
         s = np.asarray(state, dtype=float)
         return float(self.scenario.world.clearance(s[0], s[1]))
 
@@ -446,7 +534,7 @@ class CECController:
         replacements (``safety_overrides``, :class:`gpijax.safety.SafetyCheck`) of this episode.
 
         ``stopped_in_margin`` counts the steps whose applied speed is below
-        :data:`STOPPED_SPEED` while the robot's clearance to a disc is below the first-step
+        :data:`STOPPED_SPEED` while the robot's clearance to an obstacle is below the first-step
         margin ``m_1`` (``margin`` for a constant margin): parked where noise can push it in.
         """
         it = [i for i in self.iterations if i >= 0]

@@ -1,7 +1,8 @@
 r"""The receding-horizon NLP on the error dynamics (seed eq. 20-24), built once with CasADi.
 
 Decision variables: the controls ``U = (u_0..u_{N-1})``, with multiple shooting also the errors
-``E = (e_1..e_N)``, and slacks ``S`` (one per step and obstacle), ordered stage by stage (the
+``E = (e_1..e_N)``, and slacks ``S`` (one per step and obstacle: the discs, then the boxes and
+polygons), ordered stage by stage (the
 ``stages`` layout, which fatrop needs; ``e_0`` is then a variable fixed by its bounds) or in blocks
 (the 0.1.0 order); see :class:`NLPLayout`. Parameters: the current error ``e_0`` (used in
 ``blocks``), the reference positions ``r_0..r_N``, headings ``α_0..α_{N-1}``, wrapped heading
@@ -46,11 +47,28 @@ k = 1..N, with ``p_k = ē_k + r_k`` the predicted position and ``c_j, r_j`` the 
   later steps, which are planned again before they are reached. A fixed ``CECSettings.margin``
   ``m_0`` gives the old rule ``m_k = m_0 + κ σ_k`` (``κ = 0``: the constant margin ``m_0``). The
   slack keeps a start inside the margin feasible.
+- **boxes and polygons** (convex, outward edge normals ``n_{ji}``, offsets ``b_{ji}``,
+  :func:`gpijax.shapes.halfplanes`): the same soft margin on the smooth maximum of the edges'
+  half-planes (:func:`polygon_margin`, in metres, not squared)::
+
+      s_j(p) = (1/κ_j) log Σ_i exp(κ_j (n_{ji}ᵀ p − b_{ji})) − δ,    κ_j = log(n_j)/δ,
+      s_j(p_k) + S_{kj} ≥ m_k,   S ≥ 0
+
+  ``p`` is outside the polygon with margin ``m`` iff ``g_j(p) = max_i (n_{ji}ᵀ p − b_{ji}) ≥ m``
+  off the vertex regions; near a vertex ``g_j`` under-estimates the Euclidean distance (by the
+  factor ``sin(β/2)`` at interior angle ``β``, ``1/√2`` at a box corner), which is conservative
+  for an outside constraint (the corners act chamfered, grown by up to ``m (1/sin(β/2) − 1)``).
+  The log-sum-exp is smooth (what an interior-point solver needs) and ``g_j − δ ≤ s_j ≤ g_j``
+  (``δ = CECSettings.shape_smoothing``, 1 cm by default), so ``s_j ≥ m`` implies a Euclidean
+  clearance of at least ``m``; the price is at most ``δ`` of extra margin. The hard inner margin,
+  the stop and facing costs, the detours and the escapes below treat boxes and polygons through
+  the same ``s_j`` (its gradient, the softmax-weighted edge normals, as the outward normal).
 - **hard inner margin** (``CECSettings.hard_margin``, default on), no slack, on the first
   prediction step only, relative to the current clearance ``d_{0j} = ‖p_0 - c_j‖ - r_j``::
 
       ‖p_1 - c_j‖ ≥ r_j + \min(h, d_{0j} - σ_p/4),      h = \min(hard_margin, m_1)
 
+  (boxes and polygons: ``s_j(p_1) ≥ \min(h, s_j(p_0) - σ_p/4)``),
   i.e. the next noise-free position never enters the band ``[0, h)`` around a disc, and once noise
   has pushed the robot into it the next step may not take it (more than ``σ_p/4``) closer. Without
   it the soft tube invites a perverse trade: from inside, violating ``m_2..m_N`` for many steps
@@ -91,7 +109,9 @@ lateral gradient vanishes by symmetry) that warm starts keep. When the reference
 margin within the horizon, the controller therefore also solves from two initial guesses that
 go round the disc(s) on the left and on the right (only the other side when the warm plan
 clearly takes one; the reference points inside
-``r_j + m_k + σ_p`` moved onto that circle, along-track coordinate kept) and applies the best of
+``r_j + m_k + σ_p`` moved onto that circle, along-track coordinate kept; for a box or polygon
+moved sideways along the reference's normal until its largest half-plane value reaches
+``m_k + σ_p + δ``) and applies the best of
 the three local optima (a detour must beat the warm-started plan by ``detour_hysteresis``).
 
 All margin-dependent bounds are constraint bounds (``lbg``/``ubg``), set per solve by the
@@ -106,7 +126,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from gpijax import safety
+from gpijax import safety, shapes
 from gpijax.dynamics import error_displacement
 from gpijax.scenario import Scenario
 
@@ -125,7 +145,8 @@ class NLPLayout:
       ``x = (e_0, u_0, e_1, u_1, s_1, …, e_{N-1}, u_{N-1}, s_{N-1}, e_N, s_N)`` (state first, then the
       stage's controls and slacks), the current error ``e_0`` a variable fixed by its bounds, and
       the constraints grouped per stage in the same order: stage k's dynamics gap
-      ``e_{k+1} − g(e_k, u_k)`` then its path rows (discs, hard margin, workspace of ``p_k``);
+      ``e_{k+1} − g(e_k, u_k)`` then its path rows (discs with their hard margin, boxes and polygons
+      with theirs, workspace of ``p_k``);
     - ``blocks`` (the 0.1.0 order): ``x = (U, E, S)``, ``e_0`` a parameter; rows per step
       (dynamics gap of step k, then the path rows of ``p_{k+1}``).
 
@@ -135,7 +156,9 @@ class NLPLayout:
     bounds depend on the current position (the hard inner margin of step 1, the workspace ``p_x, p_y``
     of steps 1..N); ``hard_rows`` is empty without a hard margin. ``equality`` flags the rows that are
     equalities (the dynamics gaps), as fatrop's structure detection wants them. ``compiled``: the
-    solver runs on compiled C functions (:mod:`cec.codegen`).
+    solver runs on compiled C functions (:mod:`cec.codegen`). ``n_discs``: the discs come first
+    among the ``n_obs`` obstacles, then the boxes and polygons, whose half-planes
+    ``(normals, offsets)`` (:func:`shape_planes`) are ``planes``.
     """
 
     N: int
@@ -151,6 +174,8 @@ class NLPLayout:
     wall_rows: np.ndarray | None = None
     equality: np.ndarray | None = None
     compiled: bool = False
+    n_discs: int = 0
+    planes: tuple = ()
 
     def split(self, x: np.ndarray):
         """``(U (N, 2), E (N, 3) or None, S (N, n_obs))`` from a decision vector."""
@@ -227,6 +252,38 @@ def _depth(pk, cx, cy, outer: float, sigma_p: float):
     return 1.0 - ca.exp(-(x**2))
 
 
+def shape_planes(world) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """The half-planes ``(normals (n, 2), offsets (n,))`` of every box and polygon of ``world``
+    (:attr:`gpijax.scenario.World.shapes` order; :func:`gpijax.shapes.halfplanes`)."""
+    return tuple(shapes.halfplanes(v) for v in world.shapes)
+
+
+def polygon_margin(p, normals: np.ndarray, offsets: np.ndarray, delta: float):
+    """The smooth margin ``s(p) = (1/κ) log Σ_i exp(κ (n_iᵀ p − b_i)) − δ``, ``κ = log(n)/δ``, of a
+    CasADi 2-vector ``p`` (:func:`gpijax.shapes.smooth_margin`): ``g(p) − δ ≤ s(p) ≤ g(p) ≤ d(p)``
+    with ``g`` the largest half-plane value and ``d`` the signed distance, so ``s(p) ≥ m`` keeps
+    ``p`` at least ``m`` from the polygon (conservative by at most ``δ``, and near the vertices,
+    where ``g < d``). Shared by the CEC's NLP and the floor (:mod:`benchmarks.floor`)."""
+    return shapes.smooth_margin(
+        p[0], p[1], normals, offsets, delta, exp=ca.exp, log=ca.log, fmax=ca.fmax
+    )
+
+
+def polygon_normal(p, normals: np.ndarray, offsets: np.ndarray, delta: float):
+    """The unit outward direction of :func:`polygon_margin`'s gradient at a CasADi 2-vector ``p``
+    (the softmax-weighted edge normals, normalised)."""
+    gx, gy = shapes.smooth_normal(p[0], p[1], normals, offsets, delta, exp=ca.exp, fmax=ca.fmax)
+    norm = ca.sqrt(gx**2 + gy**2 + 1e-12)
+    return gx / norm, gy / norm
+
+
+def _shape_depth(margin, band: float, sigma_p: float):
+    """:func:`_depth` of a box or polygon from its smooth margin ``s(p)``: ``1 - exp(-x²)``,
+    ``x = max(0, band − s(p)) / σ_p``."""
+    x = ca.fmax(0.0, band - margin) / max(sigma_p, 1e-3)
+    return 1.0 - ca.exp(-(x**2))
+
+
 def terminal_interpolant(value: np.ndarray, grid) -> ca.Function:
     """``V(t, e_x, e_y, e_θ)``: multilinear in the errors, exact at integer ``t`` (CasADi ``interpolant``).
 
@@ -272,8 +329,10 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     N = settings.horizon
     dt = scenario.robot.dt
     c = scenario.cost
-    obstacles = scenario.world.obstacles
-    n_obs = len(obstacles)
+    obstacles = scenario.world.obstacles  # the discs
+    planes = shape_planes(scenario.world)  # then the boxes and polygons
+    delta = settings.shape_smoothing
+    n_obs = len(obstacles) + len(planes)
     sigma_p = position_noise_std(scenario)
     margins = margin_sequence(settings, scenario)
     band = float(margins[-1]) + sigma_p  # where the stop and facing costs act (ramp over σ_p)
@@ -314,6 +373,8 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
         else:
             E.append(nxt)
     P = [E[k][:2] + R_[:, k] for k in range(N + 1)]  # predicted positions p_0..p_N
+    # the smooth margins s_i(p_k) of the boxes and polygons, built once per step and shape
+    S_shape = [[polygon_margin(P[k], nrm, off, delta) for nrm, off in planes] for k in range(N + 1)]
 
     cost = 0
     for k in range(N):
@@ -323,6 +384,8 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
             slow = ca.fmax(0.0, settings.stop_speed - u[0]) ** 2
             for cx, cy, rad in obstacles:
                 stage += settings.stop_weight * _depth(P[k], cx, cy, rad + band, sigma_p) * slow
+            for sk in S_shape[k]:
+                stage += settings.stop_weight * _shape_depth(sk, band, sigma_p) * slow
         cost += c.gamma**k * stage
     if settings.face_weight > 0 and N > 1:
         th = E[1][2] + A_[1]  # θ_1, the heading the robot will have after this step
@@ -331,6 +394,10 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
             dist = ca.sqrt((pk[0] - cx) ** 2 + (pk[1] - cy) ** 2 + 1e-12)
             inward = -(ca.cos(th) * (pk[0] - cx) + ca.sin(th) * (pk[1] - cy)) / dist
             face += _depth(pk, cx, cy, rad + band, sigma_p) * ca.fmax(0.0, inward) ** 2
+        for (nrm, off), sk in zip(planes, S_shape[1], strict=True):
+            nx, ny = polygon_normal(pk, nrm, off, delta)
+            inward = -(ca.cos(th) * nx + ca.sin(th) * ny)
+            face += _shape_depth(sk, band, sigma_p) * ca.fmax(0.0, inward) ** 2
         cost += c.gamma * settings.face_weight * face
     eN = E[-1]
     if settings.terminal == "quadratic":
@@ -357,6 +424,11 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
             rows.append(("disc", d2 + s_sym[k - 1][j], [(rad + margins[k - 1]) ** 2], [ca.inf]))
             if hard and k == 1:
                 rows.append(("hard", d2, [0.0], [ca.inf]))  # bound set per solve
+        for i, sk in enumerate(S_shape[k]):  # boxes and polygons: the smooth margin, in m
+            j = len(obstacles) + i
+            rows.append(("shape", sk + s_sym[k - 1][j], [margins[k - 1]], [ca.inf]))
+            if hard and k == 1:
+                rows.append(("hard", sk, [0.0], [ca.inf]))  # bound set per solve
         rows.append(("wall", pk, [x0, y0], [x1, y1]))  # shrunk per solve with wall_margin
         return rows
 
@@ -415,6 +487,8 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
         hard_rows=hard_rows,
         wall_rows=wall_rows,
         equality=kinds == "gap",
+        n_discs=len(obstacles),
+        planes=planes,
     )
     nlp = {"x": x, "p": p, "f": cost, "g": ca.vertcat(*g)}
     opts = solver_options(settings, lay)
@@ -440,7 +514,8 @@ def stage_bounds(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(lbg, ubg)`` of one solve from the robot's current position ``p_0``.
 
-    Sets the hard inner margin rows to ``(r_j + min(h, d_0j - σ_p/4))²`` and, with ``wall_margin``, the
+    Sets the hard inner margin rows to ``(r_j + min(h, d_0j - σ_p/4))²`` (discs) and
+    ``min(h, s_j(p_0) - σ_p/4)`` (boxes and polygons) and, with ``wall_margin``, the
     workspace rows to the shrunk workspace relaxed to ``p_0`` (see the module docstring).
     ``margins``: :func:`margin_sequence` of ``settings`` if already at hand (else computed).
     """
@@ -454,6 +529,9 @@ def stage_bounds(
         for j, (cx, cy, rad) in enumerate(scenario.world.obstacles):
             dist = float(np.hypot(px - cx, py - cy))
             lbg[layout.hard_rows[j]] = max(min(rad + h, dist - slack), 0.0) ** 2
+        for i, (nrm, off) in enumerate(layout.planes):  # in m, not squared: no clip at 0
+            s0 = float(shapes.smooth_margin(px, py, nrm, off, settings.shape_smoothing))
+            lbg[layout.hard_rows[layout.n_discs + i]] = min(h, s0 - slack)
     if settings.wall_margin and layout.wall_rows is not None:
         x0, x1, y0, y1 = scenario.world.workspace
         rx, ry = layout.wall_rows[:, 0], layout.wall_rows[:, 1]

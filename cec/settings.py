@@ -57,21 +57,28 @@ class CECSettings:
         wall_margin: keep the predictions ``m_k`` inside the workspace edges (relaxed to the
             current position); False: the bare workspace (the old constraint).
         stop_weight: weight ``w_s`` of the stop cost on planned speeds below ``stop_speed`` near
-            a disc (within ``m_N + σ_p`` of its edge); 0 switches it off.
+            an obstacle (within ``m_N + σ_p`` of a disc's edge, or of a box's or polygon's by its
+            smooth margin); 0 switches it off.
         stop_speed: ``v_s`` (m/s) of the stop cost.
         face_weight: weight ``w_f`` of the facing cost on a next heading ``θ_1`` that points into
-            a disc near the robot, so it stays able to drive away (``v ≥ 0``); 0 switches it off.
+            an obstacle near the robot, so it stays able to drive away (``v ≥ 0``); 0 switches it
+            off.
         slack_weight: penalty ρ on the obstacle-constraint slacks (linear + quadratic).
+        shape_smoothing: ``δ`` (m), the largest error of the smooth maximum over a box's or
+            polygon's edge half-planes in the NLP (:func:`cec.nlp.polygon_margin`): it makes a
+            box or polygon up to ``δ`` bigger than the exact half-plane constraint (its
+            log-sum-exp rate is ``κ = log(n)/δ`` for ``n`` edges); no effect on discs.
         norm_weight: the weight ``q_n`` of the norm term of the stage cost for the CEC only;
             ``None`` (default): the scenario's own ``cost.qn`` (the stage cost is the model's
             :meth:`~gpijax.scenario.Cost.tracking_cost`).
         norm_eps: ``ε`` smoothing the norm term ``q_n sqrt(‖p̄‖² + 2(1 - cos ē_θ) + ε²)`` at zero
             error, so that IPOPT sees a C² cost (m; pseudo-Huber width).
-        detour: when the reference enters a disc's margin within the horizon, also solve from
-            two initial guesses that pass the disc(s) on the left and on the right, and apply the
-            best of the three plans (breaks the deadlock behind a disc centred on the path).
+        detour: when the reference enters an obstacle's margin (disc, box or polygon) within the
+            horizon, also solve from two initial guesses that pass the obstacle(s) on the left and
+            on the right, and apply the best of the three plans (breaks the deadlock behind an
+            obstacle centred on the path).
         detour_recheck: also solve from the other side's guess when the warm-started plan already
-            passes every crossed disc clearly on one side (False: detour solves only while the plan
+            passes every crossed obstacle clearly on one side (False: detour solves only while the plan
             has not chosen a side, or its solve failed).
         detour_period: run the detour solves of undecided steps at most every this many steps
             (1: every undecided step); ``None`` (default): ``max(1, N − DETOUR_LEAD)``
@@ -89,8 +96,8 @@ class CECSettings:
         rescue: when every solve of a step fails (fatrop or sqpmethod), solve once more with IPOPT
             from the stopping plan (:meth:`cec.CECController.stop_guess`, feasible where
             ``v_min = 0``) before falling back to the old plan (counted: ``solver_rescues``).
-        escape: when the plan parks the robot inside a disc's first-step margin (first speed below
-            ``STOPPED_SPEED``), also solve from two guesses that turn along the disc and leave
+        escape: when the plan parks the robot inside an obstacle's first-step margin (first speed
+            below ``STOPPED_SPEED``), also solve from two guesses that turn along it and leave
             (:meth:`cec.CECController.escape_guess`) and apply the cheapest plan (``escapes``).
         warm_start: start each solve from the previous solution shifted by one step.
     """
@@ -109,6 +116,7 @@ class CECSettings:
     stop_speed: float = 0.1
     face_weight: float = 100.0
     slack_weight: float = 1e4
+    shape_smoothing: float = 0.01
     norm_weight: float | None = None
     detour: bool = True
     detour_hysteresis: float = 0.01
@@ -166,6 +174,7 @@ class CECSettings:
             ("stop_speed", "stop_speed", True, False),
             ("face_weight", "face_weight", False, False),
             ("slack_weight", "slack_weight", True, False),
+            ("shape_smoothing", "shape_smoothing", True, False),
             ("terminal_weight", "terminal_weight", False, False),
             ("norm_weight", "norm_weight", False, True),
             ("norm_eps", "norm_eps", True, False),

@@ -4,7 +4,7 @@ A short horizon plans like a long one when its terminal cost is the value of wha
 GPI value function is that value, but as a table with obstacle cliffs and multilinear kinks it is
 a poor NLP cost (IPOPT stalled on ~225 of 240 steps with it). So the terminal cost here is
 
-- the value of the **obstacle-free** tracking problem (a GPI solve of the scenario with its discs
+- the value of the **obstacle-free** tracking problem (a GPI solve of the scenario with its obstacles
   removed, :func:`obstacle_free`): the NLP's constraints carry the obstacles, the value only the
   cost of the tracking error still to come, which is smooth;
 - **fitted per time slice** by weighted least squares to a small smooth basis, periodic in
@@ -116,8 +116,10 @@ def fit_value(value: np.ndarray, grid) -> TerminalFit:
 
 
 def obstacle_free(scenario: Scenario) -> Scenario:
-    """The scenario with its discs removed (same reference, robot, cost and workspace)."""
-    return dataclasses.replace(scenario, world=dataclasses.replace(scenario.world, obstacles=()))
+    """The scenario with its obstacles (discs, boxes, polygons) removed (same reference, robot,
+    cost and workspace)."""
+    world = dataclasses.replace(scenario.world, obstacles=(), boxes=(), polygons=())
+    return dataclasses.replace(scenario, world=world)
 
 
 def gpi_terminal(scenario: Scenario, res: tuple[int, int, int], policy_file=None) -> TerminalFit:

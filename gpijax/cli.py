@@ -255,8 +255,8 @@ def _settings_from_args(args):
 
 
 SCENARIO_HELP = """\
-The scenario: robot, world (workspace, obstacle discs), reference, cost and episode. Every
-number of the reference problem is a default, so `gpijax scenario show` with no options prints
+The scenario: robot, world (workspace; obstacle discs, boxes, polygons), reference, cost and
+episode. Every number of the reference problem is a default, so `gpijax scenario show` with no options prints
 the reference scenario as a TOML file to start from; `--scenario NAME` picks one of the suite
 (`gpijax scenario list`), `--set` overrides single fields.
 

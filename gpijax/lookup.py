@@ -29,9 +29,10 @@ on it alone:
   obstacles and walls are seen everywhere, not only at grid nodes. The robot can
   always stop (``v = 0`` keeps ``p' = p``), so a next position outside the margin always exists
   unless noise has already pushed it in; then the ramp prefers the way out. Off the grid the
-  guard also looks one full-speed step further along the new heading (discs only, weight
-  ``guard_ahead``): the extended value pulls straight at the reference, through any disc in the
-  way, and without this the robot parks at the margin facing the disc, where noise pushes it in.
+  guard also looks one full-speed step further along the new heading (obstacles only, not walls;
+  weight ``guard_ahead``): the extended value pulls straight at the reference, through any
+  obstacle in the way, and without this the robot parks at the margin facing it, where noise
+  pushes it in.
 
 Steps whose error lies beyond the grid are counted (``clamped``; ``clamped_steps`` in the scores).
 Every control passes the last-resort check of :class:`~gpijax.safety.SafetyCheck` before it is
@@ -160,7 +161,8 @@ class LookupController:
     def barrier(self, px: np.ndarray, py: np.ndarray, walls: bool = True) -> np.ndarray:
         """``b(p) = clip((z - c(p)) / z, 0, ∞)``: 0 beyond the margin, 1 at an edge, more inside.
 
-        ``c`` is the clearance to the nearest disc edge, and to the nearest wall with ``walls``,
+        ``c`` is the clearance to the nearest obstacle edge (disc, box or polygon), and to the
+        nearest wall with ``walls``,
         in units of the noise std along that edge's normal (:func:`~gpijax.safety.normalized_clearance`).
         """
         c = normalized_clearance(self.world, px, py, self._stds, walls=walls)
@@ -204,11 +206,11 @@ class LookupController:
             px = state[0] + step * np.cos(state[2])
             py = state[1] + step * np.sin(state[2])
             score = score + self.obstacle_cost * self.barrier(px, py)
-            if self.guard_ahead > 0 and off and self.world.obstacles:
+            if self.guard_ahead > 0 and off and self.world.has_obstacles:
                 # off the grid the value knows no obstacles: look one more full-speed step along
-                # the new heading, so the robot does not park facing a disc it cannot back away
-                # from. Discs only: the workspace is convex, so the pull of the extended value
-                # towards the reference never points through a wall (and corners would trap).
+                # the new heading, so the robot does not park facing an obstacle it cannot back
+                # away from. Obstacles only: the workspace is convex, so the pull of the extended
+                # value towards the reference never points through a wall (and corners would trap).
                 th = state[2] + self.dt * controls[:, 1]
                 far = self._far
                 ahead = self.barrier(px + far * np.cos(th), py + far * np.sin(th), walls=False)

@@ -12,7 +12,9 @@ Stage cost on the grid (seed eq. 13), split as ``ℓ'(t, e, u) = ℓ_s(t, e) + �
     \qquad ℓ_u(u) = uᵀ R u,
 
 where ``c_obs`` is the prohibitive cost of a node whose position lies inside an obstacle (grown by
-``obstacle_margin``) or outside the workspace (the seed's "∞", configurable as ``obstacle_cost``).
+``obstacle_margin``: a signed distance :meth:`~gpijax.scenario.World.clearance` below it, for discs,
+boxes and polygons alike) or outside the workspace (the seed's "∞", configurable as
+``obstacle_cost``).
 
 Noise-free means (seed eq. 5-6) from node ``(x, y, θ)`` at time t under ``(v, ω)``::
 

@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.patches import Circle as CirclePatch
+from matplotlib.patches import Polygon as PolygonPatch
 from matplotlib.patches import Rectangle
 
 from .dynamics import wrap_angle
@@ -28,7 +29,8 @@ from .simulation import EpisodeResult
 
 
 def draw_world(ax, scenario: Scenario, reference: bool = True) -> None:
-    """Workspace rectangle, obstacle discs and (optionally) one period of the reference.
+    """Workspace rectangle, obstacles (discs, boxes, polygons) and (optionally) one period of the
+    reference.
 
     The axes show the workspace with a 10 % margin; :func:`plot_trajectories` widens them to
     any path that leaves it.
@@ -37,6 +39,8 @@ def draw_world(ax, scenario: Scenario, reference: bool = True) -> None:
     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1.5, ec="k"))
     for cx, cy, r in scenario.world.obstacles:
         ax.add_patch(CirclePatch((cx, cy), r, color="tab:red", alpha=0.35, lw=0))
+    for v in scenario.world.shapes:  # boxes and polygons
+        ax.add_patch(PolygonPatch(v, closed=True, color="tab:red", alpha=0.35, lw=0))
     if reference:
         ref = scenario.reference_table()
         ax.plot(ref[:, 0], ref[:, 1], "--", color="0.4", lw=1, label="reference")

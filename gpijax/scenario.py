@@ -22,11 +22,13 @@ import dataclasses
 import math
 import sys
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
+from . import shapes
 from .errors import ScenarioError
 
 if sys.version_info >= (3, 11):
@@ -90,18 +92,85 @@ class Robot:
         return np.array([self.v_max, self.w_max])
 
 
+def _canonical_polygons(polygons):
+    """``polygons`` as tuples of float pairs, each counter-clockwise; anything that is not a list
+    of number pairs is left as it is (for :func:`validate` to name)."""
+    out = []
+    for poly in polygons:
+        try:
+            ok = len(poly) >= 3 and all(
+                len(p) == 2
+                and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in p)
+                for p in poly
+            )
+        except TypeError:
+            ok = False
+        if not ok:
+            out.append(poly)
+            continue
+        pts = tuple((float(x), float(y)) for x, y in poly)
+        out.append(pts[:1] + pts[:0:-1] if shapes.signed_area(pts) < 0 else pts)
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class World:
-    """Rectangular workspace ``(xmin, xmax, ymin, ymax)`` minus disc obstacles ``(cx, cy, r)``."""
+    r"""Rectangular workspace ``(xmin, xmax, ymin, ymax)`` minus the obstacles.
+
+    Obstacles (:mod:`gpijax.shapes` for the geometry):
+
+    - ``obstacles``: discs ``(c_x, c_y, r)``;
+    - ``boxes``: rectangles ``(c_x, c_y, w, h, φ)``, width ``w`` along the box's own x axis turned
+      by ``φ`` (rad) counter-clockwise;
+    - ``polygons``: convex polygons, each a tuple of vertices ``(x, y)``, stored counter-clockwise
+      (a clockwise list is reversed on construction, keeping its first vertex).
+
+    Attributes:
+        workspace: ``(xmin, xmax, ymin, ymax)``.
+        obstacles: the discs.
+        boxes: the boxes (empty by default).
+        polygons: the convex polygons (empty by default).
+    """
 
     workspace: tuple[float, float, float, float] = (-3.0, 3.0, -3.0, 3.0)
     obstacles: tuple[tuple[float, float, float], ...] = ((-2.0, -2.0, 0.5), (1.0, 2.0, 0.5))
+    boxes: tuple[tuple[float, float, float, float, float], ...] = ()
+    polygons: tuple[tuple[tuple[float, float], ...], ...] = ()
+
+    def __post_init__(self):
+        if self.polygons:
+            object.__setattr__(self, "polygons", _canonical_polygons(self.polygons))
+
+    @cached_property
+    def shapes(self) -> tuple[np.ndarray, ...]:
+        """The vertex arrays ``(n_i, 2)``, counter-clockwise, of the boxes then the polygons."""
+        return tuple(shapes.box_vertices(b) for b in self.boxes) + tuple(
+            np.asarray(p, dtype=float) for p in self.polygons
+        )
+
+    @property
+    def shape_names(self) -> tuple[str, ...]:
+        """``world.boxes[i]`` and ``world.polygons[i]``, in the order of :attr:`shapes`."""
+        return tuple(f"world.boxes[{i}]" for i in range(len(self.boxes))) + tuple(
+            f"world.polygons[{i}]" for i in range(len(self.polygons))
+        )
+
+    @property
+    def has_obstacles(self) -> bool:
+        """True if the world holds any disc, box or polygon."""
+        return bool(self.obstacles or self.boxes or self.polygons)
 
     def clearance(self, px, py, xp=np):
-        """Signed distance to the nearest obstacle edge (negative inside); +inf without obstacles."""
+        """Signed distance to the nearest obstacle edge (negative inside); +inf without obstacles.
+
+        ``min(min_j (‖p − c_j‖ − r_j), min_i d_i(p))`` over the discs and the boxes and polygons
+        (``d_i``: :func:`gpijax.shapes.signed_distance`, exact; NumPy for those). Vectorised.
+        """
         out = xp.full(xp.broadcast_shapes(xp.shape(px), xp.shape(py)), xp.inf)
         for cx, cy, r in self.obstacles:
             out = xp.minimum(out, xp.sqrt((px - cx) ** 2 + (py - cy) ** 2) - r)
+        for v in self.shapes:
+            out = xp.minimum(out, shapes.signed_distance(px, py, v))
         return out
 
     def in_workspace(self, px, py, xp=np):
@@ -109,7 +178,7 @@ class World:
         return (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
 
     def is_free(self, px, py, xp=np):
-        """True where ``(px, py)`` lies in the free space: inside the workspace, outside every disc."""
+        """True where ``(px, py)`` lies in the free space: inside the workspace, outside every obstacle."""
         return self.in_workspace(px, py, xp) & (self.clearance(px, py, xp) >= 0.0)
 
 
@@ -356,6 +425,37 @@ def _coerce(key: str, value: Any, annotation: str) -> Any:
                 raise ScenarioError(f"{key}[{i}] must be a list of 3 numbers")
             out.append(tuple(number(v, f"{key}[{i}]") for v in item))
         return tuple(out)
+    if ann.startswith("tuple[tuple[float,float,float,float,float],..."):
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(f"{key} must be a list of [cx, cy, w, h, angle] boxes")
+        out = []
+        for i, item in enumerate(value):
+            if not isinstance(item, (list, tuple)) or len(item) != 5:
+                raise ScenarioError(
+                    f"{key}[{i}] must be a list of 5 numbers [cx, cy, w, h, angle], got {item!r}"
+                )
+            out.append(tuple(number(v, f"{key}[{i}]") for v in item))
+        return tuple(out)
+    if ann.startswith("tuple[tuple[tuple[float,float],...],..."):
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(f"{key} must be a list of polygons, each a list of [x, y] vertices")
+        out = []
+        for i, poly in enumerate(value):
+            if not isinstance(poly, (list, tuple)):
+                raise ScenarioError(f"{key}[{i}] must be a list of [x, y] vertices, got {poly!r}")
+            if len(poly) > shapes.MAX_VERTICES:
+                raise ScenarioError(
+                    f"{key}[{i}]: {len(poly)} vertices exceed the limit of {shapes.MAX_VERTICES}"
+                )
+            pts = []
+            for j, vert in enumerate(poly):
+                if not isinstance(vert, (list, tuple)) or len(vert) != 2:
+                    raise ScenarioError(
+                        f"{key}[{i}][{j}] must be a vertex [x, y] of 2 numbers, got {vert!r}"
+                    )
+                pts.append(tuple(number(c, f"{key}[{i}][{j}]") for c in vert))
+            out.append(tuple(pts))
+        return tuple(out)
     if ann.startswith("tuple[float"):
         n = ann.count("float")
         if not isinstance(value, (list, tuple)) or len(value) != n:
@@ -442,6 +542,46 @@ def _check_period(s: Scenario) -> None:
         )
 
 
+def _validate_shapes(w: World) -> None:
+    """Refuse a box of zero area, a polygon that is not strictly convex and simple (or has fewer
+    than 3 vertices), non-finite numbers, and a box centre or polygon centroid outside the
+    workspace: one line naming the box or polygon (:func:`gpijax.shapes.polygon_problem`)."""
+    x0, x1, y0, y1 = w.workspace
+    for i, box in enumerate(w.boxes):
+        where = f"world.boxes[{i}]"
+        try:
+            vals = [float(v) for v in box]
+        except (TypeError, ValueError):
+            raise ScenarioError(
+                f"{where} must be 5 numbers [cx, cy, w, h, angle], got {box!r}"
+            ) from None
+        if len(vals) != 5 or not all(math.isfinite(v) for v in vals):
+            raise ScenarioError(
+                f"{where} must be 5 finite numbers [cx, cy, w, h, angle], got {list(box)}"
+            )
+        cx, cy, bw, bh, _ = vals
+        if not (bw > 0 and bh > 0):
+            raise ScenarioError(
+                f"{where}: width and height must be positive (a box of zero area), got w={bw:g}, h={bh:g}"
+            )
+        if not (x0 <= cx <= x1 and y0 <= cy <= y1):
+            raise ScenarioError(f"{where}: centre ({cx:g}, {cy:g}) is outside the workspace")
+    for i, poly in enumerate(w.polygons):
+        where = f"world.polygons[{i}]"
+        try:
+            v = np.asarray(poly, dtype=float)
+        except (TypeError, ValueError):
+            v = None
+        if v is None or v.ndim != 2 or v.shape[1] != 2:
+            raise ScenarioError(f"{where} must be a list of [x, y] vertices, got {poly!r}")
+        problem = shapes.polygon_problem(v)
+        if problem is not None:
+            raise ScenarioError(f"{where}: {problem}")
+        cx, cy = v.mean(axis=0)
+        if not (x0 <= cx <= x1 and y0 <= cy <= y1):
+            raise ScenarioError(f"{where}: centroid ({cx:g}, {cy:g}) is outside the workspace")
+
+
 def validate(s: Scenario) -> None:
     """Raise :class:`ScenarioError` (one line, naming the key) if ``s`` is not a sound problem."""
     r, w, c, e = s.robot, s.world, s.cost, s.episode
@@ -465,6 +605,7 @@ def validate(s: Scenario) -> None:
             raise ScenarioError(
                 f"world.obstacles[{i}]: centre ({cx}, {cy}) is outside the workspace"
             )
+    _validate_shapes(w)
     ref = s.reference
     if isinstance(ref, Lissajous) and ref.a <= 0:
         raise ScenarioError(f"reference.a must be positive (it sets the period), got {ref.a}")
@@ -501,7 +642,8 @@ def validate(s: Scenario) -> None:
 
 
 def scenario_warnings(s: Scenario) -> list[str]:
-    """Things that are allowed but probably not meant (one line each): e.g. a start inside a disc."""
+    """Things that are allowed but probably not meant (one line each): e.g. a start inside a disc,
+    box or polygon."""
     out = []
     sx, sy, _ = s.episode.start
     for i, (cx, cy, rad) in enumerate(s.world.obstacles):
@@ -509,6 +651,11 @@ def scenario_warnings(s: Scenario) -> list[str]:
             out.append(
                 f"episode.start ({sx:g}, {sy:g}) lies inside world.obstacles[{i}]: "
                 "every controller starts in collision"
+            )
+    for name, v in zip(s.world.shape_names, s.world.shapes, strict=True):
+        if float(shapes.signed_distance(sx, sy, v)) < 0:
+            out.append(
+                f"episode.start ({sx:g}, {sy:g}) lies inside {name}: every controller starts in collision"
             )
     if isinstance(s.reference, Table):
         tab = s.reference_table()[:, :2]
@@ -523,7 +670,8 @@ def scenario_warnings(s: Scenario) -> list[str]:
 
 
 def to_dict(s: Scenario) -> dict:
-    """Nested dict of every field (the inverse of :func:`from_dict`)."""
+    """Nested dict of every field (the inverse of :func:`from_dict`); ``world.boxes`` and
+    ``world.polygons`` only when there are any (their default is empty)."""
 
     def plain(obj):
         out = {}
@@ -536,9 +684,14 @@ def to_dict(s: Scenario) -> dict:
             )
         return out
 
+    world = plain(s.world)
+    world["polygons"] = [[list(p) for p in poly] for poly in s.world.polygons]
+    for key in ("boxes", "polygons"):  # empty: left out, so a disc-only world's dict (and its
+        if not world[key]:  # hashes) is what it was before boxes and polygons existed
+            del world[key]
     return {
         "robot": plain(s.robot),
-        "world": plain(s.world),
+        "world": world,
         "reference": {"kind": s.reference.kind, **plain(s.reference)},
         "cost": plain(s.cost),
         "episode": plain(s.episode),

@@ -78,6 +78,31 @@ BAD = [
     ('[cost]\npreset = "fast"\n', "cost.preset: unknown preset"),
     ('[reference]\nkind = "spiral"\n', "reference.kind: unknown kind"),
     ("[robot\n", "invalid TOML"),
+    (
+        "[world]\nboxes = [[0.0, 0.0, 0.0, 1.0, 0.0]]\n",
+        "world.boxes[0]: width and height must be positive",
+    ),
+    ("[world]\nboxes = [[0.0, 0.0, 1.0, -1.0, 0.0]]\n", "world.boxes[0]: width and height"),
+    ("[world]\nboxes = [[0.0, 0.0, 1.0, 1.0]]\n", "world.boxes[0] must be a list of 5 numbers"),
+    ("[world]\nboxes = [[0.0, 0.0, nan, 1.0, 0.0]]\n", "world.boxes[0] must be finite"),
+    ("[world]\nboxes = [[9.0, 0.0, 1.0, 1.0, 0.0]]\n", "world.boxes[0]: centre"),
+    ("[world]\nboxes = 1\n", "world.boxes must be a list"),
+    ("[world]\npolygons = [[[0, 0], [1, 1]]]\n", "world.polygons[0]: a polygon needs at least 3"),
+    ("[world]\npolygons = [[[0, 0], [1, 1], [2, 2]]]\n", "world.polygons[0]: zero area"),
+    (
+        "[world]\npolygons = [[[0, 0], [2, 0], [0.5, 0.5], [0, 2]]]\n",
+        "world.polygons[0]: not convex",
+    ),
+    (
+        "[world]\npolygons = [[[0, 0], [1, 1], [1, 0], [0, 1]]]\n",
+        "world.polygons[0]: self-intersecting",
+    ),
+    ("[world]\npolygons = [[[0, 0], [1, inf], [0, 1]]]\n", "world.polygons[0][1] must be finite"),
+    ("[world]\npolygons = [[0, 0], [1, 0], [0, 1]]\n", "world.polygons[0][0] must be a vertex"),
+    (
+        "[world]\npolygons = [[[0, 0], [1, 0], [0, 1]], [[9, 9], [9.5, 9], [9, 9.5]]]\n",
+        "world.polygons[1]: centroid",
+    ),
 ]
 
 
@@ -151,3 +176,86 @@ def test_start_inside_an_obstacle_is_a_warning_not_an_error():
 def test_unknown_scenario_name_is_one_line():
     with pytest.raises(ScenarioError, match="no suite scenario of that name"):
         load_scenario("no-such-scenario")
+
+
+WORLD_WITH_SHAPES = """\
+[world]
+obstacles = [[2.0, 2.0, 0.3]]
+boxes = [[0.5, -1.0, 1.2, 0.4, 0.3], [-1.5, 1.5, 0.2, 2.0, 0.0]]
+polygons = [[[0.0, 0.0], [0.0, 1.0], [1.0, 0.5]], [[-2.0, -2.0], [-1.5, -2.2], [-1.2, -1.6], [-1.8, -1.4]]]
+"""
+
+
+def test_boxes_and_polygons_round_trip():
+    s = loads_toml(WORLD_WITH_SHAPES)
+    assert s.world.boxes == ((0.5, -1.0, 1.2, 0.4, 0.3), (-1.5, 1.5, 0.2, 2.0, 0.0))
+    # the first polygon was clockwise: stored counter-clockwise, from the same first vertex
+    assert s.world.polygons[0] == ((0.0, 0.0), (1.0, 0.5), (0.0, 1.0))
+    text = dumps_toml(s)
+    assert "boxes = [[0.5, -1.0, 1.2, 0.4, 0.3], [-1.5, 1.5, 0.2, 2.0, 0.0]]" in text
+    assert "polygons = [[[0.0, 0.0], [1.0, 0.5], [0.0, 1.0]], " in text
+    assert loads_toml(text) == s and dumps_toml(loads_toml(text)) == text
+
+
+def test_scenario_show_round_trips_shapes(tmp_path, capsys):
+    from gpijax.cli import main
+
+    p = tmp_path / "shapes.toml"
+    p.write_text(WORLD_WITH_SHAPES)
+    assert main(["scenario", "show", "--scenario", str(p)]) == 0
+    out = capsys.readouterr().out
+    assert loads_toml(out) == load_scenario(p)
+
+
+def test_disc_only_worlds_keep_their_dict_and_hash():
+    """Empty boxes and polygons are left out of the dict, so the hashes of disc-only scenarios
+    (policy cache, floors) are what they were before shapes existed."""
+    from gpijax.policy_file import scenario_hash
+    from gpijax.scenario import to_dict
+
+    pinned = {
+        "default": "8cfcdf378b49eb7ef26c23290bccbdbb2dd6cec76dabe8762c798d6d138a288e",
+        "circle-offset": "4aa3eb6e6574fa1bf6ae66d4a75dd6f9b90b7c45634fd39d38ca62f98eea778a",
+        "lissajous-3obs": "1789963db915197a9bba82be018327ae5f9b07aa58fcb7c52e70005dd1fe9e30",
+        "rounded-rect": "6a5334c676283e8f6c85a2ddf0f7195c0864f8290c5a50bfb2e332a57ba89f52",
+        "narrow-passage": "607be8fc74c4037aaefb067cd4c22c0e3094c11d36569a71c5188e905ef9fb67",
+        "disc-between": "455fd1a48ee025e6acab6db3f9a3cb13c8ba55b38a1f94b5f13f974b7ca1d83b",
+        "agile-noisy": "e1c684b80c4ad148573b6c2f140121da8e41e8a3fac4f7aaa46c63e6158251ef",
+        "slippery-slow": "0f51da7db97a15059418497c9e6df222b4994f93deced041f1b845d5332cc66f",
+    }
+    for name, digest in pinned.items():
+        s = load_scenario(name)
+        assert set(to_dict(s)["world"]) == {"workspace", "obstacles"}
+        assert scenario_hash(s) == digest, name
+    base = load_scenario()
+    boxed = load_scenario(overrides=["world.boxes=[[0.0, 0.0, 0.5, 0.5, 0.0]]"])
+    poly = load_scenario(overrides=["world.polygons=[[[0.0, 0.0], [0.5, 0.0], [0.0, 0.5]]]"])
+    assert len({scenario_hash(base), scenario_hash(boxed), scenario_hash(poly)}) == 3
+
+
+def test_start_inside_a_box_or_polygon_is_a_warning():
+    from gpijax.scenario import scenario_warnings
+
+    s = load_scenario(overrides=["world.boxes=[[1.5, 0.0, 0.4, 0.4, 0.5]]"])
+    (line,) = scenario_warnings(s)
+    assert "inside world.boxes[0]" in line
+    s = load_scenario(overrides=["world.polygons=[[[1.0, -0.5], [2.0, -0.5], [1.5, 0.5]]]"])
+    (line,) = scenario_warnings(s)
+    assert "inside world.polygons[0]" in line
+
+
+@pytest.mark.parametrize("name", ["warehouse-aisle", "room-table"])
+def test_shape_scenarios_are_sound(name):
+    """The two scenario files with boxes and polygons (not in the suite yet): load, round-trip,
+    no warnings, a reference inside the workspace that crosses an obstacle."""
+    from gpijax.scenario import scenario_warnings
+    from gpijax.scenarios import HERE
+
+    s = load_scenario(HERE / f"{name}.toml")
+    assert s.world.boxes and s.world.polygons
+    assert scenario_warnings(s) == []
+    assert loads_toml(dumps_toml(s), root=HERE) == s
+    ref = s.reference_table()
+    assert np.all(s.world.in_workspace(ref[:, 0], ref[:, 1]))
+    assert np.min(s.world.clearance(ref[:, 0], ref[:, 1])) < 0
+    assert s.world.clearance(*s.episode.start[:2]) > 0.19
