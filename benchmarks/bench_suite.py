@@ -291,6 +291,7 @@ def _stress_row(name: str, controller: str, world, episodes: list) -> dict:
         "min_wall_clearance": float(np.min(wall)),
         "min_clearance": float(np.min(edge)),
         "q001_clearance": float(np.quantile(edge, 0.001)),
+        "closest_seeds": [int(episodes[i].seed) for i in np.argsort(edge)[:3]],
         "safety_overrides_mean": float(np.mean(overrides)),
     }
 

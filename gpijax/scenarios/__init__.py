@@ -32,6 +32,8 @@ SUITE: tuple[str, ...] = (
     "corner-start",
     "agile-noisy",
     "slippery-slow",
+    "warehouse-aisle",
+    "room-table",
 )
 
 
