@@ -32,7 +32,7 @@ import numpy as np
 
 from benchmarks.common import section_main, table, tracking_fields
 
-SECTIONS = ("timing", "tracking", "budget")
+SECTIONS = ("timing", "tracking", "budget", "shapes")
 #: Margins (m) of the deterministic floors in the noise budget.
 BUDGET_MARGINS = (0.1, 0.15, 0.2)
 #: Columns of the tracking table (printed here and in RESULTS.md).
@@ -322,6 +322,65 @@ def bench_budget(quick: bool) -> dict:
         "dp_grid": DP_GRID_QUICK if quick else DP_GRID,
         "budget": rows,
     }
+
+
+def as_discs(scenario):
+    """``scenario`` with every box and polygon replaced by its circumscribed disc (centred on the
+    vertices' centroid): what a user without shapes would draw, safe but conservative."""
+    import dataclasses
+
+    w = scenario.world
+    discs = list(w.obstacles)
+    for verts in w.shapes:
+        c = verts.mean(axis=0)
+        discs.append((float(c[0]), float(c[1]), float(np.max(np.hypot(*(verts - c).T)))))
+    world = dataclasses.replace(w, obstacles=tuple(discs), boxes=(), polygons=())
+    return dataclasses.replace(scenario, world=world)
+
+
+def bench_shapes(quick: bool) -> dict:
+    """The CEC on the scenarios with boxes and polygons, against the same worlds with each shape
+    drawn as its circumscribed disc: per-step time (configurations in turn, one episode each per
+    round: the ratio of medians is measured in one run) and tracking, scored in the true world."""
+    from cec import CECController, CECSettings
+    from gpijax.scenario import load_scenario
+    from gpijax.scores import score_episode
+    from gpijax.simulation import simulate
+
+    seeds = range(100, 101 if quick else 110)
+    rows = []
+    for name in ("warehouse-aisle", "room-table"):
+        s = load_scenario(name)
+        configs = [("shapes (smooth max)", s), ("circumscribed discs", as_discs(s))]
+        ctrls = [CECController(sc, CECSettings()) for _, sc in configs]
+        for (_, sc), ctrl in zip(configs, ctrls, strict=True):
+            simulate(sc, ctrl, seed=10_000, steps=5)  # warm-up: the first calls load the solver
+        ms = [[] for _ in configs]
+        scores = [[] for _ in configs]
+        for seed in seeds:
+            for i, ((_, sc), ctrl) in enumerate(zip(configs, ctrls, strict=True)):
+                ep = simulate(sc, ctrl, seed=seed)
+                ms[i].append(ep.step_ms)
+                scores[i].append(score_episode(ep.states, ep.references, s.world))
+        for i, (label, sc) in enumerate(configs):
+            t = np.concatenate(ms[i])
+            rows.append(
+                {
+                    "scenario": name,
+                    "config": label,
+                    "n_obstacles": len(sc.world.obstacles) + len(sc.world.shapes),
+                    "step_ms_median": float(np.median(t)),
+                    "step_ms_p95": float(np.percentile(t, 95)),
+                    "tracking_error": float(np.mean([x["tracking_error"] for x in scores[i]])),
+                    "collision_steps": int(sum(x["collision_steps"] for x in scores[i])),
+                    "min_clearance": float(min(x["min_clearance"] for x in scores[i])),
+                }
+            )
+        rows[-2]["median_vs_discs"] = rows[-2]["step_ms_median"] / rows[-1]["step_ms_median"]
+    cols = ["scenario", "config", "n_obstacles", "step_ms_median", "step_ms_p95"]
+    cols += ["median_vs_discs", "tracking_error", "collision_steps", "min_clearance"]
+    print(table(rows, cols))
+    return {"seeds": list(seeds), "rows": rows}
 
 
 def main(argv=None) -> int:
