@@ -100,7 +100,10 @@ def main(argv=None) -> int:
     plot_episodes(episodes, scenario, out / "comparison.png", close=True)
     print(f"wrote {out / 'comparison.png'} (seed 0)")
     for name, ep in episodes.items():
-        print(f"wrote {animate_episode(ep, scenario, out / f'{name}.gif', name=name)}")
+        print(f"writing {out / f'{name}.gif'} ...", end=" ", flush=True)
+        t0 = time.perf_counter()
+        animate_episode(ep, scenario, out / f"{name}.gif", name=name)
+        print(f"done ({time.perf_counter() - t0:.1f} s)", flush=True)
     return 0
 
 

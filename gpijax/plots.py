@@ -7,7 +7,7 @@ inline, and the CLI and ``make demo`` select the non-interactive Agg backend the
   scale, tracking errors over time, and controls over time with their bounds; several
   controllers overlay in one figure (optionally saved to a file).
 - :func:`plot_trajectories`: the trajectory panel alone, on a given ``ax`` or a new figure.
-- :func:`animate_episode`: an animated GIF of the robot (Pillow writer).
+- :func:`animate_episode`: an animated GIF of the robot (blitted frames, written by Pillow).
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.patches import Circle as CirclePatch
 from matplotlib.patches import Polygon as PolygonPatch
 from matplotlib.patches import Rectangle
@@ -169,32 +168,60 @@ def animate_episode(
     """Animated GIF: the robot as an arrow, its trail, and the moving reference point.
 
     ``name`` (the controller) goes into every frame's title. Returns the path written.
+
+    The world (workspace, obstacles, reference curve, axes) is drawn once; each frame restores
+    that background and draws only the moving artists (blitting), and the frames go straight to
+    Pillow, quantized to one palette taken from the first frame, instead of through
+    matplotlib's animation writer (which redraws and lays out the whole figure every frame).
     """
-    fig, ax = plt.subplots(figsize=(5, 5), layout="constrained")
-    draw_world(ax, scenario)
-    (trail,) = ax.plot([], [], color="C0", lw=1.2)
-    (refpt,) = ax.plot([], [], "o", color="0.3", ms=5)
-    arrow = ax.quiver([0], [0], [1], [0], color="C0", scale=12, width=0.012)
-    title = ax.set_title("")
-    frames = list(range(0, len(ep.states), stride))
+    from PIL import Image
 
-    def update(i):
-        k = frames[i]
-        x = ep.states[k]
-        trail.set_data(ep.states[: k + 1, 0], ep.states[: k + 1, 1])
-        refpt.set_data([ep.references[k, 0]], [ep.references[k, 1]])
-        arrow.set_offsets([x[:2]])
-        arrow.set_UVC([np.cos(x[2])], [np.sin(x[2])])
-        who = f"{name}, " if name else ""
-        title.set_text(f"{who}seed {ep.seed}, t = {ep.times[k]:.1f} s")
-        return trail, refpt, arrow, title
-
-    anim = FuncAnimation(fig, update, frames=len(frames), blit=False)
     path = Path(path)
+    ext = _format(path, ANIMATION_FORMATS, "--animate")
+    fig, ax = plt.subplots(figsize=(5, 5), layout="constrained")
     try:
-        ext = _format(path, ANIMATION_FORMATS, "--animate")
-        with atomic_path(path, ext=ext) as tmp:  # Pillow picks the format from the name
-            anim.save(tmp, writer=PillowWriter(fps=fps))
+        draw_world(ax, scenario)
+        (trail,) = ax.plot([], [], color="C0", lw=1.2)
+        (refpt,) = ax.plot([], [], "o", color="0.3", ms=5)
+        arrow = ax.quiver([0], [0], [1], [0], color="C0", scale=12, width=0.012)
+        who = f"{name}, " if name else ""
+        title = ax.set_title(f"{who}seed {ep.seed}, t = {ep.times[-1]:.1f} s")  # the layout's text
+        moving = (trail, refpt, arrow, title)
+        canvas = fig.canvas
+        canvas.draw()  # lay out once, with a title of the final width
+        fig.set_layout_engine("none")
+        for a in moving[:3]:
+            a.set_visible(False)
+        title.set_alpha(0.0)  # keeps its place (an invisible title is not positioned)
+        canvas.draw()
+        background = canvas.copy_from_bbox(fig.bbox)
+        for a in moving[:3]:
+            a.set_visible(True)
+        title.set_alpha(None)
+        images, palette = [], None
+        for k in range(0, len(ep.states), stride):
+            x = ep.states[k]
+            trail.set_data(ep.states[: k + 1, 0], ep.states[: k + 1, 1])
+            refpt.set_data([ep.references[k, 0]], [ep.references[k, 1]])
+            arrow.set_offsets([x[:2]])
+            arrow.set_UVC([np.cos(x[2])], [np.sin(x[2])])
+            title.set_text(f"{who}seed {ep.seed}, t = {ep.times[k]:.1f} s")
+            canvas.restore_region(background)
+            for a in moving:
+                fig.draw_artist(a)
+            rgb = Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3])
+            if palette is None:
+                palette = rgb.quantize(colors=255, method=Image.Quantize.MEDIANCUT)
+            images.append(rgb.quantize(palette=palette, dither=Image.Dither.NONE))
     finally:
         plt.close(fig)
+    with atomic_path(path, ext=ext) as tmp:
+        images[0].save(
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=images[1:],
+            duration=round(1000 / fps),
+            loop=0,
+        )
     return path
