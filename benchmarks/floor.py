@@ -80,7 +80,7 @@ import numpy as np
 
 from cec.nlp import polygon_margin, shape_planes
 from gpijax.controllers import SimpleController
-from gpijax.dynamics import tracking_error, unicycle_step, wrap_angle
+from gpijax.dynamics import TWO_PI, tracking_error, unicycle_step, wrap_angle
 from gpijax.fileio import atomic_write_text
 from gpijax.scenario import Scenario, dumps_toml, load_scenario, to_dict
 from gpijax.scores import score_episode
@@ -110,8 +110,6 @@ PATHS: dict[str, tuple[tuple[float, float], ...]] = {
     "direct": tuple((1.0, e) for e in EPS_SCHEDULE),
     "grow": tuple((s, EPS_SCHEDULE[0]) for s in GROW) + tuple((1.0, e) for e in EPS_SCHEDULE[1:]),
 }
-
-TWO_PI = 2.0 * math.pi
 
 
 def _episode_refs(scenario: Scenario) -> np.ndarray:

@@ -26,16 +26,13 @@ from .fileio import (
     json_safe,
 )
 from .progress import print_progress
+from .registry import controller_names, controllers, get_controller
 from .safety import CONTACT_PROBABILITY, check_probability
 
-CONTROLLERS = ("simple", "gpi", "cec")
-CEC_SOLVERS = ("ipopt", "fatrop", "sqpmethod")  # cec.settings.SOLVERS (cec is imported lazily)
-CEC_TERMINALS = ("none", "quadratic", "gpi", "gpi-table")  # cec.settings.TERMINALS
 MAX_SEEDS = 10_000
-MAX_HORIZON = 1000
 
 
-def _number(lo: float | None = None, hi: float | None = None, lo_open: bool = False):
+def number_arg(lo: float | None = None, hi: float | None = None, lo_open: bool = False):
     """An argparse type: a finite float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
 
     def parse(text: str) -> float:
@@ -56,7 +53,7 @@ def _number(lo: float | None = None, hi: float | None = None, lo_open: bool = Fa
     return parse
 
 
-def _probability(text: str) -> float:
+def probability_arg(text: str) -> float:
     """An argparse type: a contact probability in (0, 0.5)."""
     try:
         return check_probability(text, "value")
@@ -64,7 +61,7 @@ def _probability(text: str) -> float:
         raise argparse.ArgumentTypeError(str(exc).replace("value must be", "must be")) from None
 
 
-def _integer(lo: int, hi: int):
+def integer_arg(lo: int, hi: int):
     """An argparse type: a decimal integer in ``[lo, hi]``."""
 
     def parse(text: str) -> int:
@@ -154,7 +151,7 @@ def _add_gpi_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controls", default=d.controls_str, help="control grid NVxNW")
     p.add_argument(
         "--extent",
-        type=_number(0.0, lo_open=True),
+        type=number_arg(0.0, lo_open=True),
         default=d.extent,
         help="grid half-width E in metres",
     )
@@ -166,47 +163,47 @@ def _add_gpi_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--quadrature",
-        type=_integer(1, 5),
+        type=integer_arg(1, 5),
         default=d.quadrature,
         help="Gauss-Hermite points per axis of the interp model",
     )
     p.add_argument(
         "--eval-sweeps",
-        type=_integer(0, MAX_EVAL_SWEEPS),
+        type=integer_arg(0, MAX_EVAL_SWEEPS),
         default=d.eval_sweeps,
         help="policy-evaluation sweeps per improvement",
     )
     p.add_argument(
         "--tol",
-        type=_number(0.0, lo_open=True),
+        type=number_arg(0.0, lo_open=True),
         default=d.tol,
         help="relative sup-norm Bellman residual tolerance",
     )
     p.add_argument(
-        "--max-iter", type=_integer(1, MAX_ITER), default=d.max_iter, help="maximum improvements"
+        "--max-iter", type=integer_arg(1, MAX_ITER), default=d.max_iter, help="maximum improvements"
     )
     p.add_argument(
         "--obstacle-cost",
-        type=_number(0.0),
+        type=number_arg(0.0),
         default=d.obstacle_cost,
         help="stage cost of a node outside the free space",
     )
     p.add_argument(
         "--obstacle-margin",
-        type=_number(0.0),
+        type=number_arg(0.0),
         default=d.obstacle_margin,
         help="grow the obstacles by this margin (m) in the stage cost",
     )
     p.add_argument(
         "--devices",
-        type=_integer(1, 65536),
+        type=integer_arg(1, 65536),
         default=None,
         metavar="N",
         help="split the time axis over at most N local devices (default: all; on CPU one per core)",
     )
     p.add_argument(
         "--max-memory",
-        type=_number(0.0, lo_open=True),
+        type=number_arg(0.0, lo_open=True),
         default=None,
         metavar="GIB",
         help="refuse to solve when the estimated peak exceeds this (default: available memory)",
@@ -223,14 +220,14 @@ def _add_process_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--num-processes",
-        type=_integer(1, 65536),
+        type=integer_arg(1, 65536),
         default=None,
         metavar="N",
         help="multi-host solve: number of processes (or $JAX_NUM_PROCESSES)",
     )
     p.add_argument(
         "--process-id",
-        type=_integer(0, 65535),
+        type=integer_arg(0, 65535),
         default=None,
         metavar="I",
         help="multi-host solve: this process (or $JAX_PROCESS_ID); only 0 writes files",
@@ -240,18 +237,19 @@ def _add_process_args(p: argparse.ArgumentParser) -> None:
 def _settings_from_args(args):
     from .settings import SolverSettings
 
-    return SolverSettings.from_strings(
-        res=args.res,
-        controls=args.controls,
-        extent=args.extent,
-        transition=args.transition,
-        eval_sweeps=args.eval_sweeps,
-        tol=args.tol,
-        max_iter=args.max_iter,
-        obstacle_cost=args.obstacle_cost,
-        obstacle_margin=args.obstacle_margin,
-        quadrature=args.quadrature,
-    )
+    return SolverSettings.from_options(args)
+
+
+def _controller_name(text: str) -> str:
+    """An argparse type: a registered controller (one named by a plugin that failed to load is
+    refused with the reason)."""
+    if text in controller_names():
+        return text
+    try:
+        get_controller(text)
+    except GpijaxError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 SCENARIO_HELP = """\
@@ -281,9 +279,15 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run a controller in closed loop on the scenario and score it\n"
         "(the scores: docs/scenario.md, 'How a run is scored').",
     )
-    sim.add_argument("--controller", choices=CONTROLLERS, default="simple", help="the controller")
+    sim.add_argument(
+        "--controller",
+        type=_controller_name,
+        choices=controller_names(),
+        default="simple",
+        help="the controller",
+    )
     _add_scenario_args(sim)
-    sim.add_argument("--seeds", type=_integer(1, MAX_SEEDS), default=1, help="run seeds 0..N-1")
+    sim.add_argument("--seeds", type=integer_arg(1, MAX_SEEDS), default=1, help="run seeds 0..N-1")
     sim.add_argument("--json", metavar="OUT", help="write per-seed scores and summary as JSON")
     sim.add_argument("--plot", metavar="OUT.png", help="plot the episode of seed 0")
     sim.add_argument("--animate", metavar="OUT.gif", help="animate the episode of seed 0")
@@ -309,33 +313,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="GPI lookahead: do not check the true next position against obstacles and walls",
     )
     _add_gpi_args(sim)
-    sim.add_argument(
-        "--horizon", type=_integer(1, MAX_HORIZON), default=None, help="CEC: horizon N"
-    )
-    sim.add_argument(
-        "--solver",
-        choices=CEC_SOLVERS,
-        default=None,
-        help="CEC: NLP solver (default: CECSettings', fatrop)",
-    )
     sim.add_argument("--quiet", action="store_true", help="GPI: no solve progress on a cache miss")
-    sim.add_argument(
-        "--terminal",
-        choices=CEC_TERMINALS,
-        default=None,
-        help="CEC: terminal cost (default: CECSettings', quadratic; gpi: the hybrid, a smooth fit "
-        "of the obstacle-free GPI value; gpi-table: --policy's value table)",
-    )
-    sim.add_argument(
-        "--margin",
-        type=_number(0.0),
-        default=None,
-        help="CEC: a fixed obstacle margin m_0 in metres (default: sized from the noise by "
-        "--contact-probability)",
-    )
+    for entry in controllers():  # each registered controller's own flags (the CEC's: cec.registry)
+        if entry.add_arguments is not None:
+            entry.add_arguments(sim)
     sim.add_argument(
         "--contact-probability",
-        type=_probability,
+        type=probability_arg,
         default=CONTACT_PROBABILITY,
         help="both controllers: the per-step contact probability behind the safety margins "
         f"(default {CONTACT_PROBABILITY:g})",
@@ -415,43 +399,28 @@ def _print_table(name: str, result: dict) -> None:
 
 
 def make_controller(args, scenario):
-    """Build the controller named by ``args.controller`` (GPI solves or loads its policy first)."""
-    if args.controller == "simple":
-        from .controllers import SimpleController
+    """Build the controller named by ``args.controller`` through the registry
+    (:mod:`gpijax.registry`; GPI solves or loads its policy first)."""
+    return get_controller(args.controller).factory(scenario, args)
 
-        return SimpleController(scenario)
-    if args.controller == "gpi":
-        from .lookup import LookupController, load_policy
 
-        if args.policy:
-            policy = load_policy(args.policy, scenario=scenario)
-        else:
-            from .cache import solve_cached
+def simulate_options(**overrides) -> argparse.Namespace:
+    """The options of ``gpijax simulate`` with every flag at its default, then ``overrides``
+    (by destination name, e.g. ``controller="cec", horizon=10``): what a registered
+    controller's factory reads (:mod:`gpijax.registry`).
 
-            policy, _ = solve_cached(
-                scenario,
-                _settings_from_args(args),
-                max_memory_gib=args.max_memory,
-                devices=args.devices,
-                progress=None if getattr(args, "quiet", False) else print_progress,
-            )
-        return LookupController(
-            policy,
-            mode=args.lookup,
-            extend=args.extend,
-            guard=args.guard,
-            contact_probability=args.contact_probability,
-            safety=args.safety,
-        )
-    from cec import CECController, CECSettings
-
-    kw = {k: v for k, v in (("solver", args.solver), ("terminal", args.terminal)) if v is not None}
-    if args.horizon is not None:
-        kw["horizon"] = args.horizon
-    if args.margin is not None:
-        kw["margin"] = args.margin
-    settings = CECSettings(**kw, contact_probability=args.contact_probability, safety=args.safety)
-    return CECController(scenario, settings, policy_file=args.policy)
+    >>> simulate_options(controller="gpi").lookup
+    'lookahead'
+    """
+    if "controller" in overrides:
+        get_controller(overrides["controller"])  # a one-line error for an unknown or broken one
+    args = build_parser().parse_args(["simulate"])
+    unknown = sorted(set(overrides) - set(vars(args)))
+    if unknown:
+        raise GpijaxError(f"unknown option(s) of gpijax simulate: {', '.join(unknown)}")
+    for key, value in overrides.items():
+        setattr(args, key, value)
+    return args
 
 
 def _check_outputs(*items) -> None:

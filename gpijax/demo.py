@@ -43,6 +43,15 @@ def main(argv=None) -> int:
     ap.add_argument("--res", default=os.environ.get("GPIJAX_DEMO_RES", d.res_str))
     ap.add_argument("--no-cec", action="store_true", help="skip the CEC controller")
     args = ap.parse_args(argv)
+    cec_options = None  # the CEC of `gpijax simulate --controller cec --horizon 10` (registry)
+    if not args.no_cec:
+        from .cli import simulate_options
+        from .errors import GpijaxError
+
+        try:  # before the solve: a missing cec is reported at once
+            cec_options = simulate_options(controller="cec", horizon=10)
+        except GpijaxError as exc:
+            raise SystemExit(f"gpijax demo: error: {exc} (or pass --no-cec)") from None
     out = Path(args.out)
     scenario = Scenario()
 
@@ -56,10 +65,10 @@ def main(argv=None) -> int:
     print(f"GPI policy {path} ready in {offline:.1f} s")
 
     controllers = {"gpi": LookupController(table)}  # the library's default lookup
-    if not args.no_cec:
-        from cec import CECController, CECSettings
+    if cec_options is not None:
+        from .registry import build_controller
 
-        controllers["cec"] = CECController(scenario, CECSettings(horizon=10))
+        controllers["cec"] = build_controller("cec", scenario, cec_options)
     controllers["simple"] = SimpleController(scenario)
 
     summary, episodes = {}, {}

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-TWO_PI = 2.0 * math.pi
+from .dynamics import TWO_PI
 
 
 @dataclass(frozen=True)
@@ -75,12 +75,8 @@ class ErrorGrid:
     def eth(self) -> np.ndarray:
         return -math.pi + self.hth * np.arange(self.nth)
 
-    def flat_index(self, ix, iy, ith):
-        """Flat index of a node within its time slice."""
-        return (np.asarray(ix) * self.ny + np.asarray(iy)) * self.nth + np.asarray(ith)
-
     def unravel(self, s):
-        """Inverse of :meth:`flat_index`: ``(ix, iy, ith)``."""
+        """Node ``(ix, iy, ith)`` of a flat index ``s`` within its time slice (module docstring)."""
         return np.unravel_index(s, self.slice_shape)
 
     def fractional_index(self, e):

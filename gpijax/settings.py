@@ -195,6 +195,14 @@ class SolverSettings:
                 raise _bad(GpijaxError, name, str(exc)) from None
         return cls(**parsed, **kw)
 
+    @classmethod
+    def from_options(cls, options) -> SolverSettings:
+        """Settings from an object with one attribute per field, ``res`` and ``controls`` as
+        strings (the parsed flags of the CLI, :meth:`from_strings`)."""
+        return cls.from_strings(
+            **{f.name: getattr(options, f.name) for f in dataclasses.fields(cls)}
+        )
+
     def to_dict(self) -> dict:
         return {
             k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()

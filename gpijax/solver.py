@@ -43,6 +43,7 @@ import numpy as np
 from .devices import configure_cpu_devices, cpu_device_count
 from .errors import GpijaxError, LimitError
 from .kernels import (
+    LANES,
     TIE_RTOL,
     KernelShape,
     clamped_pairs,
@@ -262,7 +263,7 @@ def _estimate(T: int, nx: int, ny: int, nth: int, nv: int, nw: int, K1: int) -> 
     values = 12 * n_states * 4  # V, T V, policies, ℓ, tiled successors, the MDP's float64 cost
     data = kernel_bytes((T, nx, ny, nth), nv, nw, K1)
     host = 3 * data // 2  # the float64 rows the kernel data is cast from (transient)
-    nwp = -(-nw // 8) * 8
+    nwp = -(-nw // LANES) * LANES
     per_slice = nx * ny * nth * (3 * nwp + 8 * K1 * K1) * 4  # one evaluation slice
     base = 450 * 1024**2  # JAX runtime and compiled code
     return int(values + data + host + per_slice + base)

@@ -166,11 +166,15 @@ def test_gpi_cache_miss_shows_solve_progress(capsys):
     assert capsys.readouterr().err == ""
 
 
-def test_cli_cec_choices_match_the_settings():
+def test_cli_cec_choices_are_the_settings():
+    """The CEC's flags come from cec (its registry entry), their choices cec.settings' own."""
     from cec.settings import SOLVERS, TERMINALS
-    from gpijax.cli import CEC_SOLVERS, CEC_TERMINALS
+    from gpijax.cli import build_parser
 
-    assert set(CEC_SOLVERS) == set(SOLVERS) and set(CEC_TERMINALS) == set(TERMINALS)
+    sim = build_parser()._subparsers._group_actions[0].choices["simulate"]
+    actions = {a.dest: a for a in sim._actions}
+    assert actions["solver"].choices is SOLVERS and actions["terminal"].choices is TERMINALS
+    assert actions["controller"].choices == ("simple", "gpi", "cec")
 
 
 def test_safety_flags_reach_both_controllers():
