@@ -259,7 +259,9 @@ def bench_budget(quick: bool) -> dict:
     from gpijax.simulation import run_seeds, simulate
 
     s = Scenario()
-    free = dataclasses.replace(s, world=dataclasses.replace(s.world, obstacles=()))
+    free = dataclasses.replace(
+        s, world=dataclasses.replace(s.world, obstacles=(), boxes=(), polygons=())
+    )
     seeds = range(100, 105 if quick else 200)
     noise = s.robot.noise_std
 

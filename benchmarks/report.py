@@ -102,6 +102,17 @@ def _suite_docs() -> list[dict]:
     return [d for d in (_load(n)[0] for n in SUITE_RESULTS) if d]
 
 
+STRESS_COLUMNS = [
+    "scenario",
+    "controller",
+    "seeds",
+    "collision_steps",
+    "outside_steps",
+    "min_clearance",
+    "q001_clearance",
+    "safety_overrides_mean",
+    "closest_seeds",
+]
 SUITE_RESULTS = ("suite_report", "suite_choose_gpi", "suite_choose_cec", "suite_stress")
 
 
@@ -155,7 +166,11 @@ def _suite_sections() -> list[tuple[str, str]]:
             f"Seeds {first}..{last} ({last - first + 1} per scenario and controller), package"
             " defaults (`python -m benchmarks.bench_suite --only stress`). Clearances in metres to"
             " the free space's edge; `q001_clearance`: the 0.1 % quantile of each run's smallest"
-            " clearance (discs and walls).\n\n" + table(stress["rows"], list(stress["rows"][0]))
+            " clearance (discs and walls)."
+            + (f" Sources: {'; '.join(stress['sources'])}." if stress.get("sources") else "")
+            + (f" Not run: {', '.join(stress['not_run'])}." if stress.get("not_run") else "")
+            + "\n\n"
+            + table(stress["rows"], STRESS_COLUMNS)
         )
         out.append(("Stress: many seeds of every suite scenario" + _tag(qs), body))
     return out
