@@ -247,13 +247,9 @@ def smoothing_rate(n: int, delta: float) -> float:
     return math.log(n) / float(delta)
 
 
-def smooth_margin(px, py, normals, offsets, delta: float, exp=np.exp, log=np.log, fmax=np.maximum):
-    """``s(p) = (1/κ) log Σ_i exp(κ (n_iᵀ p − b_i)) − δ``, ``κ = log(n)/δ``: smooth, and
-    ``g(p) − δ ≤ s(p) ≤ g(p) ≤ d(p)`` (module docstring).
-
-    ``exp``, ``log`` and ``fmax`` are those of the array library in use (NumPy, or CasADi's
-    ``ca.exp``, ``ca.log``, ``ca.fmax`` on symbolic ``px``, ``py``).
-    """
+def _halfplane_values(px, py, normals, offsets, delta: float, fmax):
+    """``(κ, [z_i], max_i z_i)`` with ``z_i = n_iᵀ p − b_i``, shared by :func:`smooth_margin`
+    and :func:`smooth_normal` (the maximum is subtracted before ``exp``, for range)."""
     normals = np.asarray(normals, dtype=float)
     offsets = np.asarray(offsets, dtype=float)
     kappa = smoothing_rate(len(offsets), delta)
@@ -264,6 +260,17 @@ def smooth_margin(px, py, normals, offsets, delta: float, exp=np.exp, log=np.log
     top = z[0]
     for zi in z[1:]:
         top = fmax(top, zi)
+    return kappa, z, top
+
+
+def smooth_margin(px, py, normals, offsets, delta: float, exp=np.exp, log=np.log, fmax=np.maximum):
+    """``s(p) = (1/κ) log Σ_i exp(κ (n_iᵀ p − b_i)) − δ``, ``κ = log(n)/δ``: smooth, and
+    ``g(p) − δ ≤ s(p) ≤ g(p) ≤ d(p)`` (module docstring).
+
+    ``exp``, ``log`` and ``fmax`` are those of the array library in use (NumPy, or CasADi's
+    ``ca.exp``, ``ca.log``, ``ca.fmax`` on symbolic ``px``, ``py``).
+    """
+    kappa, z, top = _halfplane_values(px, py, normals, offsets, delta, fmax)
     total = exp(kappa * (z[0] - top))
     for zi in z[1:]:
         total = total + exp(kappa * (zi - top))
@@ -274,15 +281,7 @@ def smooth_normal(px, py, normals, offsets, delta: float, exp=np.exp, fmax=np.ma
     """The gradient of :func:`smooth_margin`, ``Σ_i w_i n_i`` with ``w = softmax(κ z)`` (a convex
     combination of the edge normals: the edge's normal off the vertex regions, length ≤ 1)."""
     normals = np.asarray(normals, dtype=float)
-    offsets = np.asarray(offsets, dtype=float)
-    kappa = smoothing_rate(len(offsets), delta)
-    z = [
-        float(nx) * px + float(ny) * py - float(b)
-        for (nx, ny), b in zip(normals, offsets, strict=True)
-    ]
-    top = z[0]
-    for zi in z[1:]:
-        top = fmax(top, zi)
+    kappa, z, top = _halfplane_values(px, py, normals, offsets, delta, fmax)
     w = [exp(kappa * (zi - top)) for zi in z]
     total = w[0]
     for wi in w[1:]:
