@@ -405,6 +405,12 @@ def _coerce(key: str, value: Any, annotation: str) -> Any:
             raise ScenarioError(f"{where} must be finite, got {v!r}")
         return float(v)
 
+    def row(item, n: int, where: str, message: str) -> tuple[float, ...]:
+        """``item`` as ``n`` numbers (each checked by ``number`` at ``where``), else ``message``."""
+        if not isinstance(item, (list, tuple)) or len(item) != n:
+            raise ScenarioError(message)
+        return tuple(number(v, where) for v in item)
+
     ann = annotation.replace(" ", "")
     if ann == "float":
         return number(value)
@@ -419,23 +425,22 @@ def _coerce(key: str, value: Any, annotation: str) -> Any:
     if ann.startswith("tuple[tuple[float,float,float],..."):
         if not isinstance(value, (list, tuple)):
             raise ScenarioError(f"{key} must be a list of [x, y, radius] triples")
-        out = []
-        for i, item in enumerate(value):
-            if not isinstance(item, (list, tuple)) or len(item) != 3:
-                raise ScenarioError(f"{key}[{i}] must be a list of 3 numbers")
-            out.append(tuple(number(v, f"{key}[{i}]") for v in item))
-        return tuple(out)
+        return tuple(
+            row(item, 3, f"{key}[{i}]", f"{key}[{i}] must be a list of 3 numbers")
+            for i, item in enumerate(value)
+        )
     if ann.startswith("tuple[tuple[float,float,float,float,float],..."):
         if not isinstance(value, (list, tuple)):
             raise ScenarioError(f"{key} must be a list of [cx, cy, w, h, angle] boxes")
-        out = []
-        for i, item in enumerate(value):
-            if not isinstance(item, (list, tuple)) or len(item) != 5:
-                raise ScenarioError(
-                    f"{key}[{i}] must be a list of 5 numbers [cx, cy, w, h, angle], got {item!r}"
-                )
-            out.append(tuple(number(v, f"{key}[{i}]") for v in item))
-        return tuple(out)
+        return tuple(
+            row(
+                item,
+                5,
+                f"{key}[{i}]",
+                f"{key}[{i}] must be a list of 5 numbers [cx, cy, w, h, angle], got {item!r}",
+            )
+            for i, item in enumerate(value)
+        )
     if ann.startswith("tuple[tuple[tuple[float,float],...],..."):
         if not isinstance(value, (list, tuple)):
             raise ScenarioError(f"{key} must be a list of polygons, each a list of [x, y] vertices")
@@ -447,14 +452,18 @@ def _coerce(key: str, value: Any, annotation: str) -> Any:
                 raise ScenarioError(
                     f"{key}[{i}]: {len(poly)} vertices exceed the limit of {shapes.MAX_VERTICES}"
                 )
-            pts = []
-            for j, vert in enumerate(poly):
-                if not isinstance(vert, (list, tuple)) or len(vert) != 2:
-                    raise ScenarioError(
-                        f"{key}[{i}][{j}] must be a vertex [x, y] of 2 numbers, got {vert!r}"
+            where = f"{key}[{i}]"
+            out.append(
+                tuple(
+                    row(
+                        vert,
+                        2,
+                        f"{where}[{j}]",
+                        f"{where}[{j}] must be a vertex [x, y] of 2 numbers, got {vert!r}",
                     )
-                pts.append(tuple(number(c, f"{key}[{i}][{j}]") for c in vert))
-            out.append(tuple(pts))
+                    for j, vert in enumerate(poly)
+                )
+            )
         return tuple(out)
     if ann.startswith("tuple[float"):
         n = ann.count("float")
