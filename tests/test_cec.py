@@ -62,13 +62,22 @@ def test_warm_start_cuts_iterations(scenario, solver):
 
 
 def test_failure_path_returns_bounded_control_and_counts(scenario):
-    ctrl = CECController(scenario, CECSettings(horizon=10, max_iter=1))
-    ep = simulate(scenario, ctrl, seed=0, steps=5)
-    assert ep.scores["solver_failures"] > 0
+    """One iteration never converges (nor does the IPOPT rescue, same limit): with no plan yet the
+    controller itself returns the safe stop ``(v_min, 0)``; with an old plan, its next control
+    clipped to the bounds by the controller (not by :func:`simulate`, nor by the safety check,
+    which clips too: off here). Every step counts."""
     rb = scenario.robot
-    assert np.all((ep.controls[:, 0] >= rb.v_min) & (ep.controls[:, 0] <= rb.v_max))
-    assert np.all((ep.controls[:, 1] >= rb.w_min) & (ep.controls[:, 1] <= rb.w_max))
-    assert np.all(np.isfinite(ep.states))
+    ctrl = CECController(scenario, CECSettings(horizon=10, max_iter=1, safety=False))
+    start = np.array(scenario.episode.start)  # 1.5 m from the nearest disc: no override
+    assert ctrl.control(0, start) == (rb.v_min, 0.0)
+    assert (ctrl.failures, ctrl.rescues) == (1, 1)
+    plan = np.tile([0.3, 0.2], (ctrl.settings.horizon, 1))
+    plan[1] = [2.0, -3.0]  # the old plan's next control, out of bounds
+    ctrl._x = ctrl.layout.pack(plan)
+    assert ctrl.control(1, start) == (rb.v_max, rb.w_min)
+    assert ctrl.failures == 2
+    ep = simulate(scenario, CECController(scenario, CECSettings(horizon=10, max_iter=1)), steps=5)
+    assert ep.scores["solver_failures"] == 5 and ep.scores["solver_rescues"] == 5
 
 
 def test_start_inside_margin_stays_feasible(scenario):
@@ -101,18 +110,46 @@ def test_gpi_terminal_cost_equals_policy_value_at_nodes(tmp_path):
         )
         got = float(V([t, g.ex[i], g.ey[j], g.eth[k]]))
         assert got == pytest.approx(float(tab.value[t, i, j, k]), rel=1e-5)
-    # periodic in θ: -π + 2π ≡ -π
+    # periodic in θ: -π + 2π ≡ -π, and half a step beyond either end node (past π or below -π)
+    # the mean of the last node and the first
     assert float(V([3, 0.0, 0.0, np.pi])) == pytest.approx(float(tab.value[3, 2, 2, 0]), rel=1e-5)
-    ctrl = CECController(s, CECSettings(horizon=5, terminal="gpi"), policy_file=path)
-    u = ctrl.control(0, np.array(s.episode.start))
-    assert 0.0 <= u[0] <= 1.0
+    half = float(np.mean(tab.value[3, 2, 2, [-1, 0]]))
+    for eth in (g.eth[-1] + g.hth / 2, g.eth[0] - g.hth / 2):
+        assert float(V([3, 0.0, 0.0, eth])) == pytest.approx(half, rel=1e-5)
+    # the controller's NLP (N = 1, from the policy file) ends in γ V(t_1, e_1) at the table's node
+    ctrl = CECController(s, CECSettings(horizon=1, terminal="gpi-table"), policy_file=path)
+    f, c, k = ctrl.solver.get_function("nlp_f"), s.cost, 10  # reference far from both discs
+    e0, u = np.array([0.1, -0.2, 0.3]), np.array([0.5, 0.2])
+    for i, j, n in [(2, 2, 4), (1, 3, 0), (4, 0, 7)]:
+        e1 = np.array([g.ex[i], g.ey[j], g.eth[n]])
+        x = ctrl.layout.pack(u[None], e1[None], None, e0)
+        got = float(f(x=x, p=ctrl.parameters(k, e0))["f"])
+        stage = c.tracking_cost(*e0, eps=ctrl.settings.norm_eps) + c.R[0] * u[0] ** 2
+        stage += c.R[1] * u[1] ** 2
+        want = stage + c.gamma * float(tab.value[(k + 1) % g.period, i, j, n])
+        assert got == pytest.approx(want, rel=1e-6)
+    # terminal "gpi" with a policy file: the fit of that file's value (not a solve of its own)
+    from cec.terminal import fit_value
+
+    fitted = CECController(s, CECSettings(horizon=5, terminal="gpi"), policy_file=path)
+    np.testing.assert_array_equal(fitted.terminal_fit.coeffs, fit_value(tab.value, g).coeffs)
 
 
 @pytest.mark.parametrize("solver", ["sqpmethod"])
 def test_other_solver_runs(scenario, solver):
-    ctrl = CECController(scenario, CECSettings(horizon=5, solver=solver))
-    ep = simulate(scenario, ctrl, noise=False, steps=10)
-    assert np.all(np.isfinite(ep.controls))
+    """On the fixed instances (N = 5) the other solver reaches the default solver's optimum: plan
+    to 1e-4, objective to 1e-4 relative (fatrop's slacks sit 1e-8 below their bound, which the
+    slack weight makes 1e-3 of cost), and its own slacks meet their bound s ≥ 0."""
+    other = CECController(scenario, CECSettings(horizon=5, solver=solver))
+    default = CECController(scenario, CECSettings(horizon=5))
+    for k, state in _fixed_instances(scenario):
+        (x_o, st_o), (x_d, st_d) = other.solve(k, state), default.solve(k, state)
+        assert st_o["success"] and st_d["success"]
+        (u_o, e_o, s_o), (u_d, e_d, _) = other.layout.split(x_o), default.layout.split(x_d)
+        assert float(st_o["sol"]["f"]) == pytest.approx(float(st_d["sol"]["f"]), rel=1e-4)
+        np.testing.assert_allclose(u_o, u_d, atol=1e-4)
+        np.testing.assert_allclose(e_o, e_d, atol=1e-4)
+        assert np.all(s_o >= 0.0)
 
 
 def test_tightened_margins_follow_the_formula(scenario):
