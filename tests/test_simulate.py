@@ -1,4 +1,7 @@
+import math
+
 import numpy as np
+import pytest
 
 from gpijax import Scenario, SimpleController, run_seeds, simulate
 
@@ -43,9 +46,16 @@ def test_shapes_and_times():
 
 
 def test_run_seeds_summary():
+    """Each run is the episode of its own seed, and the summary is the mean and the Student-t
+    half-width of the three runs by hand (t_{0.975, 2} = 4.302653)."""
     s = Scenario()
     res = run_seeds(s, SimpleController(s), range(3))
     assert [r["seed"] for r in res["runs"]] == [0, 1, 2]
-    m = np.mean([r["tracking_error"] for r in res["runs"]])
-    assert res["summary"]["tracking_error"]["mean"] == m
-    assert res["summary"]["tracking_error"]["ci95"] > 0
+    a, b, c = (simulate(s, SimpleController(s), seed=i).scores["tracking_error"] for i in range(3))
+    assert [r["tracking_error"] for r in res["runs"]] == [a, b, c]
+    assert len({a, b, c}) == 3  # three different noise draws
+    m = (a + b + c) / 3
+    sd = math.sqrt(((a - m) ** 2 + (b - m) ** 2 + (c - m) ** 2) / 2)
+    summary = res["summary"]["tracking_error"]
+    assert summary["mean"] == pytest.approx(m, rel=1e-14)
+    assert summary["ci95"] == pytest.approx(4.302653 * sd / math.sqrt(3), rel=1e-6)
