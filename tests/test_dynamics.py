@@ -69,24 +69,43 @@ def test_error_step_commutes_with_robot_step(px, py, th, v, w, alpha):
     np.testing.assert_allclose(lhs[:2], rhs[:2], atol=1e-9)
 
 
+def _error_step_through_the_world(e, u, rk, rk1, dt):
+    """The error step by hand, through the world frame: the robot at ``r_k + e``, one Euler step
+    of the unicycle, its error against ``r_{k+1}`` (angle not wrapped)."""
+    px, py, th = rk[0] + e[..., 0], rk[1] + e[..., 1], rk[2] + e[..., 2]
+    v, w = u[..., 0], u[..., 1]
+    px, py, th = px + dt * v * np.cos(th), py + dt * v * np.sin(th), th + dt * w
+    return np.stack([px - rk1[0], py - rk1[1], th - rk1[2]], axis=-1)
+
+
+def _assert_same_error(got, want, atol):
+    """Same position error, and the same angle modulo 2π."""
+    np.testing.assert_allclose(got[..., :2], want[..., :2], atol=atol)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (got[..., 2] - want[..., 2]))), 0.0, atol=atol)
+
+
 def test_numpy_and_jax_agree():
+    """Both array modules give the error step by hand (the world frame), wrapped to [-π, π)."""
     rng = np.random.default_rng(0)
     e = rng.normal(size=(50, 3))
     u = rng.uniform(0, 1, size=(50, 2))
     rk, rk1 = rng.normal(size=3), rng.normal(size=3)
+    want = _error_step_through_the_world(e, u, rk, rk1, 0.5)
     a = error_step(e, u, rk, rk1, 0.5)
     b = np.asarray(
         error_step(jnp.asarray(e), jnp.asarray(u), jnp.asarray(rk), jnp.asarray(rk1), 0.5, xp=jnp)
     )
-    np.testing.assert_allclose(a, b, atol=1e-5)
+    for got, atol in ((a, 1e-12), (b, 1e-5)):
+        _assert_same_error(got, want, atol)
+        assert np.all((-math.pi <= got[:, 2]) & (got[:, 2] < math.pi))
 
 
 def test_cec_casadi_model_is_the_package_error_dynamics():
-    """The CEC's CasADi prediction is :func:`gpijax.dynamics.error_step` (one source of the model)."""
+    """The CEC's CasADi prediction is the robot's step seen from the reference (by hand, through
+    the world frame), with the heading increment as the NLP gets it (wrapped), angle not wrapped."""
     import casadi as ca
 
     from cec.nlp import _error_step
-    from gpijax.dynamics import error_step, wrap_angle
 
     rng = np.random.default_rng(3)
     e, u, rk, rk1 = (ca.SX.sym(n, 3 if n != "u" else 2) for n in ("e", "u", "rk", "rk1"))
@@ -98,6 +117,7 @@ def test_cec_casadi_model_is_the_package_error_dynamics():
         r0, r1 = rng.uniform(-3, 3, 3), rng.uniform(-3, 3, 3)
         dalpha = float(wrap_angle(r1[2] - r0[2]))
         got = np.asarray(f(ev, uv, r0, r1, dalpha)).ravel()
-        want = error_step(ev, uv, r0, r1, 0.5)
-        np.testing.assert_allclose(got[:2], want[:2], atol=1e-12)
-        assert abs(float(wrap_angle(got[2] - want[2]))) < 1e-12
+        want = _error_step_through_the_world(ev, uv, r0, r1, 0.5)
+        _assert_same_error(got, want, 1e-12)
+        # unwrapped: the angle moves by Δ ω − Δα, Δα wrapped, not by a multiple of 2π more
+        assert got[2] == pytest.approx(ev[2] + 0.5 * uv[1] - dalpha, abs=1e-12)
