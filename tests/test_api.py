@@ -11,23 +11,24 @@ import pytest
 import gpijax
 
 README = Path(__file__).resolve().parent.parent / "README.md"
-NAMES = (
-    "Scenario",
-    "load_scenario",
-    "SolverSettings",
-    "solve",
-    "solve_cached",
-    "load_policy",
-    "write_policy",
-    "LookupController",
-    "simulate",
-    "run_seeds",
-    "SimpleController",
-    "SUITE",
-    "Solution",
-    "PolicyTable",
-    "DEFAULT_MODE",
-)
+#: the public names and where each is defined: ``name -> (module, attribute)``
+NAMES = {
+    "Scenario": ("gpijax.scenario", "Scenario"),
+    "load_scenario": ("gpijax.scenario", "load_scenario"),
+    "SolverSettings": ("gpijax.settings", "SolverSettings"),
+    "solve": ("gpijax.solver", "solve"),
+    "solve_cached": ("gpijax.cache", "solve_cached"),
+    "load_policy": ("gpijax.policy_file", "load_policy"),
+    "write_policy": ("gpijax.policy_file", "write_policy"),
+    "LookupController": ("gpijax.lookup", "LookupController"),
+    "simulate": ("gpijax.simulation", "simulate"),
+    "run_seeds": ("gpijax.simulation", "run_seeds"),
+    "SimpleController": ("gpijax.controllers", "SimpleController"),
+    "SUITE": ("gpijax.scenarios", "SUITE"),
+    "Solution": ("gpijax.policy_file", "Solution"),
+    "PolicyTable": ("gpijax.policy_file", "PolicyTable"),
+    "DEFAULT_MODE": ("gpijax.settings", "DEFAULT_LOOKUP_MODE"),
+}
 
 
 def _loaded(code: str, prefixes=("jax", "jaxlib")) -> list[str]:
@@ -52,16 +53,13 @@ def test_import_gpijax_imports_no_jax():
 
 
 def test_public_names():
-    for name in NAMES:
+    """Each public name is the object of the module that defines it (lazy or not)."""
+    import importlib
+
+    for name, (module, attr) in NAMES.items():
         assert name in gpijax.__all__ and name in dir(gpijax)
-        assert getattr(gpijax, name) is not None
-    assert callable(gpijax.simulate)  # the function, not a module of the same name
-    from gpijax.simulation import simulate
-
-    assert gpijax.simulate is simulate
-    from gpijax.scenarios import SUITE
-
-    assert gpijax.SUITE == SUITE
+        assert getattr(gpijax, name) is getattr(importlib.import_module(module), attr), name
+    assert gpijax.DEFAULT_MODE in gpijax.MODES
     with pytest.raises(AttributeError):
         gpijax.no_such_name  # noqa: B018
 
@@ -100,8 +98,18 @@ def test_readme_python_example_runs(tmp_path, monkeypatch, capsys):
     sol = ns["solution"]
     assert sol.scenario == ns["scenario"] and sol.settings == ns["settings"]
     assert ns["table"].content_hash == sol.content_hash
-    assert ns["result"]["summary"]["tracking_error"]["mean"] > 0
-    assert ns["episode"].states.shape == (241, 3)
+    # the summary is the mean of the four runs; run 0 is the episode of seed 0 (served from the
+    # file as from memory), whose tracking error is Σ_k ‖(p_k − r_k, wrap(θ_k − α_k))‖, k ≥ 1
+    ep, result = ns["episode"], ns["result"]
+    assert ep.states.shape == ep.references.shape == (241, 3)
+    runs = [r["tracking_error"] for r in result["runs"]]
+    assert [r["seed"] for r in result["runs"]] == [0, 1, 2, 3]
+    assert result["summary"]["tracking_error"]["mean"] == pytest.approx(sum(runs) / 4, rel=1e-14)
+    assert runs[0] == ep.scores["tracking_error"]
+    d = ep.states[1:] - ep.references[1:]
+    dth = (d[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    by_hand = float(np.sum(np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + dth**2)))
+    assert ep.scores["tracking_error"] == pytest.approx(by_hand, rel=1e-12)
 
 
 def test_solution_served_from_memory_as_from_file(tmp_path, tiny_scenario):
