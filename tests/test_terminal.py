@@ -39,18 +39,48 @@ def test_fit_recovers_a_value_in_the_basis():
     assert fit.rms < 1e-8 and fit.max_rel < 1e-8 and fit.clipped_slices == 0
 
 
-def test_fit_is_periodic_in_heading_and_bounded_below():
+def _quadratic_form(c):
+    """The symmetric matrix of the fit's quadratic part in ``(e_x, e_y, s)``, by hand."""
+    i = {n: FEATURES.index(n) for n in FEATURES}
+    return np.array(
+        [
+            [c[i["ex2"]], c[i["exey"]] / 2, c[i["exs"]] / 2],
+            [c[i["exey"]] / 2, c[i["ey2"]], c[i["eys"]] / 2],
+            [c[i["exs"]] / 2, c[i["eys"]] / 2, c[i["s2"]]],
+        ]
+    )
+
+
+def test_fit_is_clipped_to_definite_and_bounded_below():
+    """An indefinite value is fitted with its quadratic form's eigenvalues clipped from below
+    (at MIN_CURVATURE of the largest), so the fit is bounded below; the fitted value is the
+    basis by hand (s = sin e_θ, c = 1 − cos e_θ, ρ = sqrt(e_x² + e_y² + 2c + ε²))."""
+    from cec.terminal import MIN_CURVATURE, RHO_EPS
+
     grid = _grid(T=1)
     rng = np.random.default_rng(1)
     bad = rng.normal(size=(1, len(FEATURES)))
     bad[0, FEATURES.index("ex2")] = -5.0  # indefinite: unbounded below in e_x
+    assert np.linalg.eigvalsh(_quadratic_form(bad[0])).min() < 0
     fit = fit_value(_basis_value(grid, bad), grid)
     assert fit.clipped_slices == 1
+    # the value is in the basis: the fit is ``bad`` with the form's eigenvalues w raised to
+    # MIN_CURVATURE max|w|, the other coefficients kept
+    w, v = np.linalg.eigh(_quadratic_form(bad[0]))
+    want = (v * np.maximum(w, MIN_CURVATURE * np.abs(w).max())) @ v.T
+    np.testing.assert_allclose(_quadratic_form(fit.coeffs[0]), want, atol=1e-8)
+    rest = [FEATURES.index(n) for n in ("1", "ex", "ey", "s", "c", "rho")]
+    np.testing.assert_allclose(fit.coeffs[0, rest], bad[0, rest], atol=1e-8)
+    eig = np.linalg.eigvalsh(_quadratic_form(fit.coeffs[0]))
+    assert eig.min() >= MIN_CURVATURE * np.abs(eig).max() * (1 - 1e-6)
     e = rng.uniform(-50, 50, size=(2000, 3))
     vals = fit.value(0, e)
     assert np.all(np.isfinite(vals)) and vals.min() > -1e3  # bounded below far out
-    e1, e2 = np.array([0.2, -0.1, np.pi]), np.array([0.2, -0.1, -np.pi])
-    assert fit.value(0, e1) == pytest.approx(fit.value(0, e2), abs=1e-9)
+    ex, ey, eth = 0.2, -0.1, 2.5
+    s, c = np.sin(eth), 1 - np.cos(eth)
+    rho = np.sqrt(ex**2 + ey**2 + 2 * c + RHO_EPS**2)
+    phi = [1, ex, ey, s, c, ex**2, ey**2, ex * ey, ex * s, ey * s, s**2, rho]
+    assert fit.value(0, [ex, ey, eth]) == pytest.approx(np.dot(phi, fit.coeffs[0]), rel=1e-12)
 
 
 def test_obstacle_free_keeps_everything_but_the_discs():
