@@ -84,6 +84,17 @@ def test_product_rows_sum_to_one_and_index_in_c_order():
     idx, p = product_rows(ix, wx, iy, wy, it, wt, ny=4, nth=5)
     assert float(jnp.sum(p)) == pytest.approx(1.0)
     assert int(idx[0, 0]) == (1 * 4 + 0) * 5 + 3
+    # every combination by hand: flat index (i_x · n_y + i_y) · n_θ + i_θ, probability the product
+    want = {
+        (a * 4 + b) * 5 + c: pa * pb * pc
+        for a, pa in ((1, 0.25), (2, 0.75))
+        for b, pb in ((0, 0.5), (1, 0.5))
+        for c, pc in ((3, 0.9), (0, 0.1))
+    }
+    got = dict(zip(np.asarray(idx[0]).tolist(), np.asarray(p[0]).tolist(), strict=True))
+    assert got.keys() == want.keys()
+    for k, v in want.items():
+        assert got[k] == pytest.approx(v, rel=1e-6)
 
 
 def test_gauss_hermite_moments():
