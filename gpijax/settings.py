@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import dataclasses
-import math
-import re
 from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import GpijaxError, LimitError
+from .flags import (
+    choice,
+    grid,
+    integer,
+    number,
+    parse_field,
+    parse_grid,
+    settings_from_options,
+    validate,
+)
 
 TRANSITIONS = ("interp", "gaussian")
 #: How :class:`~gpijax.lookup.LookupController` reads a solved policy, and the default of the
@@ -26,31 +33,11 @@ MAX_ITER = 100_000
 MAX_EVAL_SWEEPS = 100_000
 
 
-def _bad(cls, field: str, message: str) -> Exception:
-    """An error about the settings field ``field``: its message names the field, and the CLI,
-    reading ``exc.field``, names the flag instead (``eval_sweeps`` -> ``--eval-sweeps``)."""
-    exc = cls(message)
-    exc.field = field
-    return exc
-
-
-_RES_RE = re.compile(r"[0-9]+(?:x[0-9]+)*")
-
-
 def parse_res(text: str, n: int, flag: str) -> tuple[int, ...]:
-    """``'21x21x40'`` → ``(21, 21, 40)``; a one-line error naming ``flag`` otherwise.
-
-    Accepted: ``n`` unsigned decimal integers joined by ``x``; surrounding whitespace and an
-    upper-case ``X`` are accepted (``' 7X7X8 '`` is ``7x7x8``). Refused: signs (``7x7x+8``),
-    inner spaces (``7 x7x8``), underscores, other separators and empty parts.
-    """
-    norm = str(text).strip().lower()
-    if not _RES_RE.fullmatch(norm) or norm.count("x") != n - 1:
-        shape = "x".join(["N"] * n)
-        raise GpijaxError(
-            f"{flag} {text!r}: expected {n} integers as {shape}, e.g. {'x'.join(['11'] * n)}"
-        )
-    return tuple(int(p) for p in norm.split("x"))
+    """``'21x21x40'`` → ``(21, 21, 40)``; a one-line error naming ``flag`` otherwise
+    (:func:`gpijax.flags.parse_grid`: whitespace around and an upper-case ``X`` accepted;
+    signs, inner spaces, underscores, other separators and empty parts refused)."""
+    return parse_grid(text, n, flag)
 
 
 def control_nodes(lo: float, hi: float, n: int) -> np.ndarray:
@@ -87,94 +74,42 @@ class SolverSettings:
         quadrature: Gauss-Hermite points per axis for the ``interp`` model.
     """
 
-    res: tuple[int, int, int] = (21, 21, 40)
-    controls: tuple[int, int] = (11, 21)
-    extent: float = 1.0
-    transition: str = "gaussian"
-    eval_sweeps: int = 5
-    tol: float = 1e-5
-    max_iter: int = 60
-    obstacle_cost: float = 1000.0
-    obstacle_margin: float = 0.1
-    quadrature: int = 3
+    res: tuple[int, int, int] = grid(
+        (21, 21, 40),
+        "error grid NXxNYxNTH",
+        axes=("NX", "NY", "NTH"),
+        mins=(2, 2, 3),
+        axis_limit=MAX_AXIS_NODES,
+    )
+    controls: tuple[int, int] = grid(
+        (11, 21), "control grid NVxNW", axes=("NV", "NW"), mins=(1, 1), product_limit=MAX_CONTROLS
+    )
+    extent: float = number(1.0, "grid half-width E in metres", lo=0.0, lo_open=True)
+    transition: str = choice("gaussian", "transition model", TRANSITIONS)
+    eval_sweeps: int = integer(
+        5,
+        "policy-evaluation sweeps per improvement (0: value iteration)",
+        lo=0,
+        limit=MAX_EVAL_SWEEPS,
+    )
+    tol: float = number(
+        1e-5,
+        "relative sup-norm Bellman residual tolerance",
+        lo=0.0,
+        hi=1.0,
+        lo_open=True,
+        hi_open=True,
+        note=" (a relative residual)",
+    )
+    max_iter: int = integer(60, "maximum improvements", lo=1, limit=MAX_ITER)
+    obstacle_cost: float = number(1000.0, "stage cost of a node outside the free space", lo=0.0)
+    obstacle_margin: float = number(
+        0.1, "grow the obstacles by this margin (m) in the stage cost", lo=0.0
+    )
+    quadrature: int = integer(3, "Gauss-Hermite points per axis of the interp model", lo=1, hi=5)
 
     def __post_init__(self):
-        for name, vals in (("res", self.res), ("controls", self.controls)):
-            if any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) for v in vals):
-                raise _bad(GpijaxError, name, f"{name}: node counts must be integers, got {vals}")
-        for name in ("eval_sweeps", "max_iter", "quadrature"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-                raise _bad(GpijaxError, name, f"{name} must be an integer, got {v!r}")
-        nx, ny, nth = self.res
-        if max(self.res) > MAX_AXIS_NODES:
-            raise _bad(
-                LimitError, "res", f"res {self.res_str}: at most {MAX_AXIS_NODES} nodes per axis"
-            )
-        nv, nw = self.controls
-        if min(self.controls) >= 1 and nv * nw > MAX_CONTROLS:
-            raise _bad(
-                LimitError,
-                "controls",
-                f"controls {self.controls_str}: {nv * nw:,} controls exceed the limit of "
-                f"{MAX_CONTROLS} (NV x NW)",
-            )
-        if nx < 2 or ny < 2:
-            raise _bad(GpijaxError, "res", f"res: NX and NY must be at least 2, got {nx}x{ny}")
-        if nth < 3:
-            raise _bad(GpijaxError, "res", f"res: NTH must be at least 3, got {nth}")
-        if min(self.controls) < 1:
-            raise _bad(
-                GpijaxError,
-                "controls",
-                f"controls: need at least 1 node per axis, got {self.controls}",
-            )
-        if not (self.extent > 0 and math.isfinite(self.extent)):
-            raise _bad(GpijaxError, "extent", f"extent must be positive, got {self.extent}")
-        if self.transition not in TRANSITIONS:
-            raise _bad(
-                GpijaxError,
-                "transition",
-                f"transition: unknown model {self.transition!r} (choose from {', '.join(TRANSITIONS)})",
-            )
-        if self.eval_sweeps < 0:
-            raise _bad(
-                GpijaxError,
-                "eval_sweeps",
-                f"eval_sweeps must be non-negative, got {self.eval_sweeps}",
-            )
-        if self.eval_sweeps > MAX_EVAL_SWEEPS:
-            raise _bad(
-                LimitError,
-                "eval_sweeps",
-                f"eval_sweeps {self.eval_sweeps} exceeds the limit of {MAX_EVAL_SWEEPS}",
-            )
-        if not (0.0 < self.tol < 1.0):
-            raise _bad(
-                GpijaxError, "tol", f"tol must lie in (0, 1) (a relative residual), got {self.tol}"
-            )
-        if self.max_iter < 1:
-            raise _bad(GpijaxError, "max_iter", f"max_iter must be at least 1, got {self.max_iter}")
-        if self.max_iter > MAX_ITER:
-            raise _bad(
-                LimitError, "max_iter", f"max_iter {self.max_iter} exceeds the limit of {MAX_ITER}"
-            )
-        if not (self.obstacle_cost >= 0 and math.isfinite(self.obstacle_cost)):
-            raise _bad(
-                GpijaxError,
-                "obstacle_cost",
-                f"obstacle_cost must be a non-negative number, got {self.obstacle_cost}",
-            )
-        if not (self.obstacle_margin >= 0 and math.isfinite(self.obstacle_margin)):
-            raise _bad(
-                GpijaxError,
-                "obstacle_margin",
-                f"obstacle_margin must be a non-negative number, got {self.obstacle_margin}",
-            )
-        if self.quadrature not in (1, 2, 3, 4, 5):
-            raise _bad(
-                GpijaxError, "quadrature", f"quadrature must be 1..5 points, got {self.quadrature}"
-            )
+        validate(self)  # every field against its spec (gpijax.flags): one table, one place
 
     @property
     def res_str(self) -> str:
@@ -186,22 +121,17 @@ class SolverSettings:
 
     @classmethod
     def from_strings(cls, res: str, controls: str, **kw) -> SolverSettings:
-        """Settings from ``'21x21x40'`` and ``'11x21'`` strings (the CLI's form)."""
-        parsed = {}
-        for name, text, n in (("res", res, 3), ("controls", controls, 2)):
-            try:
-                parsed[name] = parse_res(text, n, name)
-            except GpijaxError as exc:
-                raise _bad(GpijaxError, name, str(exc)) from None
-        return cls(**parsed, **kw)
+        """Settings from ``'21x21x40'`` and ``'11x21'`` strings (the CLI's form), the other
+        fields from ``kw``."""
+        return cls(
+            res=parse_field(cls, "res", res), controls=parse_field(cls, "controls", controls), **kw
+        )
 
     @classmethod
     def from_options(cls, options) -> SolverSettings:
-        """Settings from an object with one attribute per field, ``res`` and ``controls`` as
-        strings (the parsed flags of the CLI, :meth:`from_strings`)."""
-        return cls.from_strings(
-            **{f.name: getattr(options, f.name) for f in dataclasses.fields(cls)}
-        )
+        """Settings from an object with one attribute per field (the parsed flags of the CLI;
+        ``res`` and ``controls`` may be strings: :func:`gpijax.flags.settings_from_options`)."""
+        return settings_from_options(cls, options)
 
     def to_dict(self) -> dict:
         return {
