@@ -2,60 +2,27 @@
 
 Loaded through the entry point ``cec = "cec.registry:register"`` of the group
 ``gpijax.controllers`` (pyproject.toml, :mod:`gpijax.registry`): :func:`register` adds the
-factory and the CEC-only flags (``--horizon``, ``--solver``, ``--terminal``, ``--margin``, their
-choices :data:`cec.settings.SOLVERS` and :data:`cec.settings.TERMINALS`). The flags shared with
-the GPI controller (``--policy``, ``--contact-probability``, ``--no-safety``) are gpijax's.
-Nothing here imports CasADi: the controller is imported when one is built.
+factory and the settings :class:`~cec.CECSettings`, whose fields give the CEC's flags of
+``gpijax simulate`` (``--horizon``, ``--solver``, ``--terminal``, ``--margin``, ...; each field's
+help, range and choices are in :mod:`cec.settings`) and ``--set cec.FIELD=VALUE``. The flags
+shared with the GPI controller (``--policy``, ``--contact-probability``, ``--no-safety``) are
+gpijax's. Nothing here imports CasADi: the controller is imported when one is built.
 """
 
 from __future__ import annotations
 
-from gpijax.cli import integer_arg, number_arg
+from gpijax.flags import settings_from_options as _settings_from_options
 from gpijax.registry import register_controller
 
-from .settings import SOLVERS, TERMINALS
+from .settings import MAX_HORIZON, CECSettings
 
-#: The largest ``--horizon`` the CLI accepts.
-MAX_HORIZON = 1000
-
-
-def add_arguments(p) -> None:
-    """The CEC's own flags of ``gpijax simulate`` (unset: :class:`~cec.CECSettings`' defaults)."""
-    p.add_argument(
-        "--horizon", type=integer_arg(1, MAX_HORIZON), default=None, help="CEC: horizon N"
-    )
-    p.add_argument(
-        "--solver",
-        choices=SOLVERS,
-        default=None,
-        help="CEC: NLP solver (default: CECSettings', fatrop)",
-    )
-    p.add_argument(
-        "--terminal",
-        choices=TERMINALS,
-        default=None,
-        help="CEC: terminal cost (default: CECSettings', quadratic; gpi: the hybrid, a smooth fit "
-        "of the obstacle-free GPI value; gpi-table: --policy's value table)",
-    )
-    p.add_argument(
-        "--margin",
-        type=number_arg(0.0),
-        default=None,
-        help="CEC: a fixed obstacle margin m_0 in metres (default: sized from the noise by "
-        "--contact-probability)",
-    )
+__all__ = ["MAX_HORIZON", "make_controller", "register", "settings_from_options"]
 
 
-def settings_from_options(options):
-    """The :class:`~cec.CECSettings` of parsed flags: the ones given, the rest the defaults."""
-    from .settings import CECSettings
-
-    kw = {
-        k: getattr(options, k)
-        for k in ("solver", "terminal", "horizon", "margin")
-        if getattr(options, k) is not None
-    }
-    return CECSettings(**kw, contact_probability=options.contact_probability, safety=options.safety)
+def settings_from_options(options) -> CECSettings:
+    """The :class:`~cec.CECSettings` of parsed flags (every field's flag, at its default unless
+    given; ``contact_probability`` and ``safety`` from the shared flags)."""
+    return _settings_from_options(CECSettings, options)
 
 
 def make_controller(scenario, options):
@@ -67,4 +34,4 @@ def make_controller(scenario, options):
 
 def register() -> None:
     """Register ``cec`` (the entry point's target)."""
-    register_controller("cec", make_controller, add_arguments)
+    register_controller("cec", make_controller, settings=CECSettings)

@@ -1,4 +1,11 @@
-"""CEC settings: a frozen dataclass (pure data)."""
+"""CEC settings: a frozen dataclass (pure data).
+
+Every field carries its help, range or choices and flag (:mod:`gpijax.flags`): ``gpijax simulate``
+has one flag per field (``--horizon``, ``--solver``, ..., ``--cec-max-iter``, the GPI solver having
+``--max-iter``) and ``--set cec.FIELD=VALUE``. None is left out; two are shared with the GPI
+controller and set by gpijax's own flags: ``contact_probability`` (``--contact-probability``) and
+``safety`` (``--no-safety``).
+"""
 
 from __future__ import annotations
 
@@ -6,15 +13,19 @@ import math
 from dataclasses import dataclass
 
 from gpijax.errors import GpijaxError
-from gpijax.safety import CONTACT_PROBABILITY, check_probability
+from gpijax.flags import choice, field_error, grid, integer, number, switch, validate
+from gpijax.safety import CONTACT_PROBABILITY
 
 SOLVERS = ("ipopt", "fatrop", "sqpmethod")
 LAYOUTS = ("stages", "blocks")
+SHOOTINGS = ("multiple", "single")
 TERMINALS = ("none", "quadratic", "gpi", "gpi-table")
 #: Steps a plan needs to go round a disc: an undecided detour may wait the rest of the horizon.
 #: Measured on the suite (seeds 0..19): at N = 10 periods 2..6 track alike, at N = 5 already 2
 #: is worse (mean ratio to floor 2.338 against 2.215).
 DETOUR_LEAD = 6
+#: The longest horizon.
+MAX_HORIZON = 1000
 
 
 @dataclass(frozen=True)
@@ -102,35 +113,106 @@ class CECSettings:
         warm_start: start each solve from the previous solution shifted by one step.
     """
 
-    horizon: int = 10
-    solver: str = "fatrop"
-    terminal: str = "quadratic"
-    terminal_weight: float = 5.0
-    terminal_res: tuple[int, int, int] = (21, 21, 40)
-    contact_probability: float = CONTACT_PROBABILITY
-    margin: float | None = None
-    tightening: float = 0.75
-    hard_margin: float | None = math.inf
-    wall_margin: bool = True
-    stop_weight: float = 300.0
-    stop_speed: float = 0.1
-    face_weight: float = 100.0
-    slack_weight: float = 1e4
-    shape_smoothing: float = 0.01
-    norm_weight: float | None = None
-    detour: bool = True
-    detour_hysteresis: float = 0.01
-    detour_recheck: bool = False
-    detour_period: int | None = None
-    norm_eps: float = 0.1
-    shooting: str = "multiple"
-    layout: str = "stages"
-    codegen: bool | None = None
-    max_iter: int = 100
-    rescue: bool = True
-    escape: bool = True
-    warm_start: bool = True
-    safety: bool = True
+    horizon: int = integer(10, "CEC: horizon N (steps predicted)", lo=1, limit=MAX_HORIZON)
+    solver: str = choice("fatrop", "CEC: NLP solver", SOLVERS)
+    terminal: str = choice(
+        "quadratic",
+        "CEC: terminal cost (gpi: the hybrid, a smooth fit of the obstacle-free GPI value; "
+        "gpi-table: --policy's value table)",
+        TERMINALS,
+    )
+    terminal_weight: float = number(
+        5.0, "CEC: weight of the quadratic terminal cost (x the stage's state weights)", lo=0.0
+    )
+    terminal_res: tuple[int, int, int] = grid(
+        (21, 21, 40),
+        "CEC: GPI grid of the obstacle-free solve behind --terminal gpi",
+        axes=("NX", "NY", "NTH"),
+        mins=(3, 3, 3),
+    )
+    # shared with the GPI controller: set by gpijax's own --contact-probability (both controllers)
+    contact_probability: float = number(
+        CONTACT_PROBABILITY,
+        "the per-step contact probability behind the safety margins",
+        lo=0.0,
+        hi=0.5,
+        lo_open=True,
+        hi_open=True,
+        shared="contact_probability",
+        flag="--contact-probability",
+    )
+    margin: float | None = number(
+        None,
+        "CEC: a fixed obstacle margin m_0 in metres",
+        lo=0.0,
+        none="sized from the noise by --contact-probability",
+    )
+    tightening: float = number(
+        0.75, "CEC: growth κ of the margin per prediction step, in prediction stds", lo=0.0
+    )
+    hard_margin: float | None = number(
+        math.inf,
+        "CEC: inner first-step margin h (m) enforced without slack (inf: the first outer margin)",
+        lo=0.0,
+        finite=False,
+        none="no hard margin",
+    )
+    wall_margin: bool = switch(True, "CEC: keep the predicted margins inside the workspace")
+    stop_weight: float = number(
+        300.0, "CEC: weight w_s of the stop cost on slow plans near obstacles (0: off)", lo=0.0
+    )
+    stop_speed: float = number(
+        0.1, "CEC: speed v_s (m/s) below which the stop cost applies", lo=0.0, lo_open=True
+    )
+    face_weight: float = number(
+        100.0, "CEC: weight w_f of the cost of heading into a near obstacle (0: off)", lo=0.0
+    )
+    slack_weight: float = number(
+        1e4, "CEC: penalty ρ on the obstacle-constraint slacks", lo=0.0, lo_open=True
+    )
+    shape_smoothing: float = number(
+        0.01,
+        "CEC: largest error δ (m) of the smooth maximum over a box's or polygon's edges",
+        lo=0.0,
+        lo_open=True,
+    )
+    norm_weight: float | None = number(
+        None, "CEC: weight q_n of the norm term of the stage cost", lo=0.0, none="cost.qn"
+    )
+    detour: bool = switch(
+        True, "CEC: also solve from guesses passing a crossed obstacle on the left and right"
+    )
+    detour_hysteresis: float = number(
+        0.01, "CEC: how much cheaper (a fraction) a detour plan must be to be applied", lo=0.0
+    )
+    detour_recheck: bool = switch(
+        False, "CEC: detour solves even when the plan passes every crossed obstacle clearly"
+    )
+    detour_period: int | None = integer(
+        None,
+        "CEC: run the detour solves of undecided steps at most every this many steps",
+        lo=1,
+        none=f"max(1, N - {DETOUR_LEAD})",
+    )
+    norm_eps: float = number(
+        0.1, "CEC: smoothing ε (m) of the norm term at zero error", lo=0.0, lo_open=True
+    )
+    shooting: str = choice("multiple", "CEC: shooting (single: --layout blocks only)", SHOOTINGS)
+    layout: str = choice("stages", "CEC: order of the decision vector and constraints", LAYOUTS)
+    codegen: bool | None = switch(
+        None,
+        "CEC: run the solver on the NLP's functions compiled to C",
+        none="on unless $GPIJAX_CEC_CODEGEN=0 or no C compiler is found",
+    )
+    # --cec-max-iter: --max-iter is the GPI solver's
+    max_iter: int = integer(100, "CEC: solver iterations per step", lo=1, flag="--cec-max-iter")
+    rescue: bool = switch(True, "CEC: retry a step whose solves all failed with IPOPT")
+    escape: bool = switch(True, "CEC: solve from guesses that turn away when parked in a margin")
+    warm_start: bool = switch(True, "CEC: start each solve from the previous plan, shifted")
+    # shared with the GPI controller: set by gpijax's own --no-safety (both controllers)
+    safety: bool = switch(
+        True, "the last-resort check of the next position", shared="safety", flag="--no-safety"
+    )
 
     @property
     def effective_detour_period(self) -> int:
@@ -154,64 +236,20 @@ class CECSettings:
         return cls(**{**kw, **overrides})
 
     def __post_init__(self):
-        if self.horizon < 1:
-            raise GpijaxError(f"--horizon must be at least 1, got {self.horizon}")
-        if self.solver not in SOLVERS:
-            raise GpijaxError(
-                f"--solver: unknown solver {self.solver!r} (choose from {', '.join(SOLVERS)})"
-            )
-        if self.terminal not in TERMINALS:
-            raise GpijaxError(
-                f"--terminal: unknown terminal cost {self.terminal!r} (choose from {', '.join(TERMINALS)})"
-            )
-        # (field, flag in messages, strictly positive?, may be None): finite numbers only, but
-        # hard_margin, whose default inf means "the first outer margin"
-        numbers = (
-            ("margin", "--margin", False, True),
-            ("tightening", "tightening", False, False),
-            ("hard_margin", "hard_margin", False, True),
-            ("stop_weight", "stop_weight", False, False),
-            ("stop_speed", "stop_speed", True, False),
-            ("face_weight", "face_weight", False, False),
-            ("slack_weight", "slack_weight", True, False),
-            ("shape_smoothing", "shape_smoothing", True, False),
-            ("terminal_weight", "terminal_weight", False, False),
-            ("norm_weight", "norm_weight", False, True),
-            ("norm_eps", "norm_eps", True, False),
-            ("detour_hysteresis", "detour_hysteresis", False, False),
-        )
-        for name, flag, positive, optional in numbers:
-            value = getattr(self, name)
-            if optional and value is None:
-                continue
-            ok = value > 0 if positive else value >= 0
-            if not (ok and (math.isfinite(value) or name == "hard_margin")):
-                kind = "a positive" if positive else "a non-negative"
-                raise GpijaxError(f"{flag} must be {kind} finite number, got {value}")
-        check_probability(self.contact_probability, "--contact-probability")
-        if self.shooting not in ("multiple", "single"):
-            raise GpijaxError(f"shooting must be 'multiple' or 'single', got {self.shooting!r}")
-        if self.layout not in LAYOUTS:
-            raise GpijaxError(
-                f"layout: unknown layout {self.layout!r} (choose from {', '.join(LAYOUTS)})"
-            )
+        validate(self)  # every field against its spec (gpijax.flags): one table, one place
+        # the rules that join two fields
         if self.layout == "stages" and self.shooting != "multiple":
-            raise GpijaxError(
-                "layout 'stages' needs shooting='multiple' (the errors are its states)"
+            raise field_error(
+                GpijaxError,
+                CECSettings,
+                "shooting",
+                f"shooting {self.shooting!r} needs layout 'blocks' (the stages layout's states "
+                "are the errors)",
             )
         if self.solver == "fatrop" and self.layout != "stages":
-            raise GpijaxError(
-                "--solver fatrop needs layout='stages' (fatrop reads the stages off it)"
+            raise field_error(
+                GpijaxError,
+                CECSettings,
+                "solver",
+                "solver 'fatrop' needs layout 'stages' (fatrop reads the stages off it)",
             )
-        res = tuple(self.terminal_res)
-        if len(res) != 3 or not all(isinstance(n, int) and n >= 3 for n in res):
-            raise GpijaxError(
-                f"terminal_res must be three integers >= 3 (n_x, n_y, n_θ), got {self.terminal_res}"
-            )
-        period = self.detour_period
-        if period is not None and (
-            isinstance(period, bool) or not isinstance(period, int) or period < 1
-        ):
-            raise GpijaxError(f"detour_period must be an integer >= 1, got {self.detour_period}")
-        if self.max_iter < 1:
-            raise GpijaxError(f"max_iter must be at least 1, got {self.max_iter}")

@@ -1,9 +1,15 @@
 """The ``gpijax`` command line: a thin layer over the public functions.
 
 Bad input of any kind prints one line ``gpijax: error: ...`` and exits with status 2: arguments
-are checked by type and range when parsed, output paths (extension, folder writable, not a
-directory) before any work, sizes before any allocation. Anything else is a bug: it keeps its
-traceback, after a one-line hint.
+are checked by type (and the others' by range) when parsed, the settings' values by their
+dataclass (one table per field, :mod:`gpijax.flags`) before any work, output paths (extension,
+folder writable, not a directory) before any work, sizes before any allocation. A settings field
+is named by its flag (``--eval-sweeps``), or by the ``--set`` item that set it. Anything else is
+a bug: it keeps its traceback, after a one-line hint.
+
+The settings flags are generated from the dataclasses' fields (:class:`~gpijax.SolverSettings`,
+the ``gpi`` section; a registered controller's settings, ``cec``: :class:`cec.CECSettings`), and
+``--set SECTION.FIELD=VALUE`` reaches every field of them (:func:`command_settings`).
 """
 
 from __future__ import annotations
@@ -25,8 +31,16 @@ from .fileio import (
     check_output_path,
     json_safe,
 )
+from .flags import (
+    add_settings_flags,
+    culprit,
+    field_specs,
+    format_value,
+    parse_text,
+    settings_from_options,
+)
 from .progress import print_progress
-from .registry import controller_names, controllers, get_controller
+from .registry import controller_names, controllers, get_controller, unavailable
 from .safety import CONTACT_PROBABILITY, check_probability
 
 MAX_SEEDS = 10_000
@@ -122,7 +136,25 @@ class _StderrHandler(logging.Handler):
             self.handleError(record)
 
 
-def _add_scenario_args(p: argparse.ArgumentParser) -> None:
+SET_SCENARIO_HELP = (
+    "override one field (repeatable): of the scenario as SECTION.KEY=VALUE, VALUE in TOML "
+    "(e.g. cost.q=50)"
+)
+SET_SETTINGS_HELP = (
+    "; of the settings as {sections}.FIELD=VALUE, FIELD the name in Python of a field listed "
+    "below and VALUE written as on its flag, e.g. {examples} (a switch takes true or false, a "
+    "flag shown as X|none also none). A --set item wins over the flag"
+)
+#: ``--set`` examples of the settings sections.
+SET_EXAMPLES = {
+    "gpi": ("gpi.eval_sweeps=3 (--eval-sweeps 3)", "gpi.res=7x7x8"),
+    "cec": ("cec.max_iter=50 (--cec-max-iter 50)", "cec.detour=false (--no-detour)"),
+}
+
+
+def _add_scenario_args(p: argparse.ArgumentParser, sections: dict | None = None) -> None:
+    """``--scenario``, ``--preset`` and ``--set`` (of the scenario, and of the settings
+    ``sections``, ``name -> settings dataclass``: :func:`command_settings`)."""
     p.add_argument(
         "--scenario",
         metavar="NAME|FILE",
@@ -133,73 +165,37 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--preset", choices=tuple(COST_PRESETS), help="cost preset (default: the scenario's)"
     )
+    text = SET_SCENARIO_HELP
+    if sections:
+        examples = [e for name in sections for e in SET_EXAMPLES.get(name, (f"{name}.FIELD=5",))]
+        text += SET_SETTINGS_HELP.format(sections="|".join(sections), examples=", ".join(examples))
     p.add_argument(
         "--set",
         dest="overrides",
         action="append",
         default=[],
         metavar="SECTION.KEY=VALUE",
-        help="override one scenario field, e.g. --set cost.q=50 (repeatable)",
+        help=text,
     )
+    p.set_defaults(_sections=dict(sections or {}))
 
 
-def _add_gpi_args(p: argparse.ArgumentParser) -> None:
-    from .settings import MAX_EVAL_SWEEPS, MAX_ITER, TRANSITIONS, SolverSettings
+def _settings_title(section: str, cls) -> str:
+    """The help group of a settings dataclass's flags."""
+    return f"{section} settings ({cls.__module__}.{cls.__name__}; each also --set {section}.FIELD=VALUE)"
 
-    d = SolverSettings()
-    p.add_argument("--res", default=d.res_str, help="error grid NXxNYxNTH")
-    p.add_argument("--controls", default=d.controls_str, help="control grid NVxNW")
-    p.add_argument(
-        "--extent",
-        type=number_arg(0.0, lo_open=True),
-        default=d.extent,
-        help="grid half-width E in metres",
-    )
-    p.add_argument(
-        "--transition",
-        choices=TRANSITIONS,
-        default=d.transition,
-        help="transition model",
-    )
-    p.add_argument(
-        "--quadrature",
-        type=integer_arg(1, 5),
-        default=d.quadrature,
-        help="Gauss-Hermite points per axis of the interp model",
-    )
-    p.add_argument(
-        "--eval-sweeps",
-        type=integer_arg(0, MAX_EVAL_SWEEPS),
-        default=d.eval_sweeps,
-        help="policy-evaluation sweeps per improvement",
-    )
-    p.add_argument(
-        "--tol",
-        type=number_arg(0.0, lo_open=True),
-        default=d.tol,
-        help="relative sup-norm Bellman residual tolerance",
-    )
-    p.add_argument(
-        "--max-iter", type=integer_arg(1, MAX_ITER), default=d.max_iter, help="maximum improvements"
-    )
-    p.add_argument(
-        "--obstacle-cost",
-        type=number_arg(0.0),
-        default=d.obstacle_cost,
-        help="stage cost of a node outside the free space",
-    )
-    p.add_argument(
-        "--obstacle-margin",
-        type=number_arg(0.0),
-        default=d.obstacle_margin,
-        help="grow the obstacles by this margin (m) in the stage cost",
-    )
-    p.add_argument(
+
+def _add_count(p, flag: str, help: str, lo: int = 1, hi: int = 65536, metavar: str = "N") -> None:
+    """An optional integer flag (a count of devices or processes, or a process id)."""
+    p.add_argument(flag, type=integer_arg(lo, hi), default=None, metavar=metavar, help=help)
+
+
+def _add_resource_args(p: argparse.ArgumentParser) -> None:
+    """The devices and memory a GPI solve may use (not settings: they do not change the policy)."""
+    _add_count(
+        p,
         "--devices",
-        type=integer_arg(1, 65536),
-        default=None,
-        metavar="N",
-        help="split the time axis over at most N local devices (default: all; on CPU one per core)",
+        "split the time axis over at most N local devices (default: all; on CPU one per core)",
     )
     p.add_argument(
         "--max-memory",
@@ -210,6 +206,14 @@ def _add_gpi_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_gpi_args(p: argparse.ArgumentParser) -> None:
+    """One flag per :class:`~gpijax.settings.SolverSettings` field, and the solve's resources."""
+    from .settings import SolverSettings
+
+    add_settings_flags(p, SolverSettings, _settings_title("gpi", SolverSettings))
+    _add_resource_args(p)
+
+
 def _add_process_args(p: argparse.ArgumentParser) -> None:
     """Multi-host flags of ``gpijax solve`` (``jax.distributed``)."""
     p.add_argument(
@@ -218,19 +222,16 @@ def _add_process_args(p: argparse.ArgumentParser) -> None:
         metavar="HOST:PORT",
         help="multi-host solve: the coordinator (process 0) address (or $JAX_COORDINATOR_ADDRESS)",
     )
-    p.add_argument(
-        "--num-processes",
-        type=integer_arg(1, 65536),
-        default=None,
-        metavar="N",
-        help="multi-host solve: number of processes (or $JAX_NUM_PROCESSES)",
+    _add_count(
+        p, "--num-processes", "multi-host solve: number of processes (or $JAX_NUM_PROCESSES)"
     )
-    p.add_argument(
+    _add_count(
+        p,
         "--process-id",
-        type=integer_arg(0, 65535),
-        default=None,
+        "multi-host solve: this process (or $JAX_PROCESS_ID); only 0 writes files",
+        lo=0,
+        hi=65535,
         metavar="I",
-        help="multi-host solve: this process (or $JAX_PROCESS_ID); only 0 writes files",
     )
 
 
@@ -238,6 +239,20 @@ def _settings_from_args(args):
     from .settings import SolverSettings
 
     return SolverSettings.from_options(args)
+
+
+def _controller_settings() -> dict[str, type]:
+    """``name -> settings dataclass`` of the registered controllers that have one."""
+    return {e.name: e.settings for e in controllers() if e.settings is not None}
+
+
+def _add_controller_args(p: argparse.ArgumentParser) -> None:
+    """Every registered controller's flags: its settings' (one per field) and its own others."""
+    for entry in controllers():
+        if entry.settings is not None:
+            add_settings_flags(p, entry.settings, _settings_title(entry.name, entry.settings))
+        if entry.add_arguments is not None:
+            entry.add_arguments(p)
 
 
 def _controller_name(text: str) -> str:
@@ -264,14 +279,9 @@ clearance, step time; the mean and 95 % Student-t interval over seeds) are descr
 docs/scenario.md in the source tree."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _add_simulate(sub) -> None:
     from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE
     from .settings import LOOKUP_MODES as MODES
-
-    p = _Parser(prog="gpijax", description=__doc__.splitlines()[0])
-    p.set_defaults(_parser=p)
-    p.add_argument("--version", action="version", version=f"gpijax {__version__}")
-    sub = p.add_subparsers(dest="command", parser_class=_Parser)
 
     sim = sub.add_parser(
         "simulate",
@@ -286,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="simple",
         help="the controller",
     )
-    _add_scenario_args(sim)
+    _add_scenario_args(sim, _controller_settings())
     sim.add_argument("--seeds", type=integer_arg(1, MAX_SEEDS), default=1, help="run seeds 0..N-1")
     sim.add_argument("--json", metavar="OUT", help="write per-seed scores and summary as JSON")
     sim.add_argument("--plot", metavar="OUT.png", help="plot the episode of seed 0")
@@ -312,11 +322,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_false",
         help="GPI lookahead: do not check the true next position against obstacles and walls",
     )
-    _add_gpi_args(sim)
+    _add_resource_args(sim)
     sim.add_argument("--quiet", action="store_true", help="GPI: no solve progress on a cache miss")
-    for entry in controllers():  # each registered controller's own flags (the CEC's: cec.registry)
-        if entry.add_arguments is not None:
-            entry.add_arguments(sim)
+    _add_shared_args(sim)
+    _add_controller_args(sim)  # gpi's SolverSettings, the CEC's CECSettings (cec.registry), ...
+
+
+def _add_shared_args(sim: argparse.ArgumentParser) -> None:
+    """The flags of ``gpijax simulate`` that every controller reads (the risk budget)."""
     sim.add_argument(
         "--contact-probability",
         type=probability_arg,
@@ -331,6 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="both controllers: do not apply the last-resort check of the next position",
     )
 
+
+def _add_scenario_command(sub) -> None:
     scn = sub.add_parser("scenario", help="show the resolved scenario", description=SCENARIO_HELP)
     scn.set_defaults(_parser=scn)
     scn_sub = scn.add_subparsers(dest="scenario_command", parser_class=_Parser)
@@ -344,14 +359,20 @@ def build_parser() -> argparse.ArgumentParser:
         description="List the scenario suite (described in docs/scenario.md, 'The scenario suite').",
     )
 
+
+def _add_solve(sub) -> None:
+    from .settings import SolverSettings
+
     solve = sub.add_parser("solve", help="solve the GPI policy (or load it from the cache)")
-    _add_scenario_args(solve)
+    _add_scenario_args(solve, {"gpi": SolverSettings})
     _add_gpi_args(solve)
     _add_process_args(solve)
     solve.add_argument("--force", action="store_true", help="recompute even on a cache hit")
     solve.add_argument("--out", metavar="F.h5", help="also write the policy file here")
     solve.add_argument("--quiet", action="store_true", help="no progress output")
 
+
+def _add_cache(sub) -> None:
     cache = sub.add_parser(
         "cache",
         help="list or clear the policy cache",
@@ -363,15 +384,33 @@ def build_parser() -> argparse.ArgumentParser:
     cache_sub.add_parser("list", help="list the cached policies (path, size, grid, age)")
     cache_sub.add_parser("clear", help="remove every cached policy")
 
+
+def _add_files(sub) -> None:
+    """``gpijax info`` (a policy file) and ``gpijax export-mdp`` (the discretized MDP)."""
+    from .settings import SolverSettings
+
     info = sub.add_parser("info", help="print what a policy file holds")
     info.add_argument("file", metavar="F.h5")
-
     exp = sub.add_parser(
         "export-mdp", help="write the whole discretized MDP of a small grid to HDF5"
     )
-    _add_scenario_args(exp)
+    _add_scenario_args(exp, {"gpi": SolverSettings})
     _add_gpi_args(exp)
     exp.add_argument("--out", required=True, metavar="F.h5")
+
+
+#: The subcommands' parsers, in the order of ``gpijax --help``.
+COMMAND_PARSERS = (_add_simulate, _add_scenario_command, _add_solve, _add_cache, _add_files)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``gpijax`` parser: the root options, then each subcommand (:data:`COMMAND_PARSERS`)."""
+    p = _Parser(prog="gpijax", description=__doc__.splitlines()[0])
+    p.set_defaults(_parser=p)
+    p.add_argument("--version", action="version", version=f"gpijax {__version__}")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+    for add_command in COMMAND_PARSERS:
+        add_command(sub)
     return p
 
 
@@ -448,7 +487,6 @@ def cmd_simulate(args) -> int:
         (args.animate, "--animate", ANIMATION_EXTENSIONS),
     )
     scenario = _scenario(args)
-    _settings_from_args(args)  # a bad --res or --controls is refused whatever the controller
     ctrl = make_controller(args, scenario)
     result = run_seeds(scenario, ctrl, range(args.seeds))
     _print_table(args.controller, result)
@@ -582,21 +620,89 @@ def _use_agg() -> None:
         matplotlib.use("Agg")
 
 
-def error_line(exc: Exception) -> str:
-    """The one-line message of a library error, a settings field named by its flag.
+def error_line(exc: Exception, names: dict | None = None) -> str:
+    """The one-line message of a library error, a settings field named by its flag (or by the
+    ``--set`` item that set it, ``names``: ``(settings class, field) -> name``).
 
     >>> from gpijax.settings import SolverSettings
     >>> try:
     ...     SolverSettings(eval_sweeps=-1)
     ... except Exception as exc:
     ...     print(exc, "|", error_line(exc))
-    eval_sweeps must be non-negative, got -1 | --eval-sweeps must be non-negative, got -1
+    eval_sweeps must be at least 0, got -1 | --eval-sweeps must be at least 0, got -1
     """
-    line = " ".join(str(exc).split())  # one line, whatever the message held
-    field = getattr(exc, "field", None)
-    if field and line.startswith(field):
-        line = "--" + field.replace("_", "-") + line[len(field) :]
-    return line
+    return culprit(exc, names)
+
+
+def _set_target(args, section: str, where: str):
+    """The settings dataclass of ``--set SECTION.…`` on this command; a one-line error if the
+    command has none of that name (or its controller failed to load)."""
+    sections = args._sections
+    if section in sections:
+        return sections[section]
+    if section in unavailable():
+        get_controller(section)  # raises: "controller 'cec' is not available: ..."
+    command = " ".join(filter(None, (args.command, getattr(args, "scenario_command", None))))
+    have = f"its settings: {', '.join(sections)}" if sections else "it builds no settings"
+    raise GpijaxError(f"{where}: `gpijax {command}` has no {section} settings ({have})")
+
+
+def _unknown_field(where: str, name: str, section: str, specs: dict) -> GpijaxError:
+    import difflib
+
+    names = ", ".join(specs)
+    if len(names) > 160:  # the CEC's: too many for one line
+        close = difflib.get_close_matches(name, list(specs), n=3)
+        names = (f"did you mean {' or '.join(close)}? " if close else "") + (
+            "every field: `gpijax simulate --help`"
+        )
+    return GpijaxError(f"{where}: unknown field {name!r} of the {section} settings ({names})")
+
+
+def _apply_set_items(args) -> None:
+    """The ``--set`` items of a settings section (``gpi.eval_sweeps=3``, ``cec.horizon=5``): each
+    parsed as on the field's flag and put where the flag puts its value (it wins over the flag);
+    the other items stay in ``args.overrides``, the scenario's. ``args._culprits`` records which
+    item set which field, so that a refused value is named by it."""
+    args._culprits = {}
+    if getattr(args, "_sections", None) is None:
+        return
+    known = set(args._sections) | set(_controller_settings()) | set(unavailable())
+    scenario_items = []
+    for item in args.overrides:
+        key, sep, text = item.partition("=")
+        section, _, name = key.strip().partition(".")
+        if section not in known:
+            scenario_items.append(item)
+            continue
+        where = f"--set {key.strip()}"
+        cls = _set_target(args, section, where)
+        specs = field_specs(cls)
+        if not sep or not name:
+            e_g = SET_EXAMPLES.get(section, (f"{section}.FIELD=5",))[0].split()[0]
+            raise GpijaxError(f"--set {item!r}: expected {section}.FIELD=VALUE, e.g. {e_g}")
+        if name not in specs:
+            raise _unknown_field(where, name, section, specs)
+        value = parse_text(specs[name], text, where)
+        setattr(args, specs[name].dest(name), format_value(specs[name], value))
+        args._culprits[(cls, name)] = where
+    args.overrides = scenario_items
+
+
+def command_settings(args: argparse.Namespace) -> dict:
+    """Every settings dataclass the command of ``args`` (parsed flags) builds, by section
+    (``{"gpi": SolverSettings(...), "cec": CECSettings(...)}`` for ``simulate``): its ``--set``
+    items applied first (:func:`_apply_set_items`, once), each value then checked by the
+    dataclass. ``gpijax`` calls it before any work, so that a bad value is refused whatever the
+    controller.
+
+    >>> command_settings(build_parser().parse_args(["solve", "--set", "gpi.tol=1e-3"]))["gpi"].tol
+    0.001
+    """
+    if not hasattr(args, "_culprits"):
+        _apply_set_items(args)
+    sections = getattr(args, "_sections", {})
+    return {name: settings_from_options(cls, args) for name, cls in sections.items()}
 
 
 def _run(args) -> int:
@@ -609,9 +715,12 @@ def _run(args) -> int:
         "export-mdp": cmd_export,
     }
     try:
+        command_settings(args)
         return handlers[args.command](args)
     except GpijaxError as exc:
-        print(f"gpijax: error: {error_line(exc)}", file=sys.stderr)
+        print(
+            f"gpijax: error: {error_line(exc, getattr(args, '_culprits', None))}", file=sys.stderr
+        )
         return 2
     except KeyboardInterrupt:
         print("gpijax: interrupted", file=sys.stderr)

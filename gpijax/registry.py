@@ -1,11 +1,14 @@
 """The controller registry: the names ``gpijax simulate --controller`` (and the demo) accept.
 
 A controller is registered under a name with a *factory* ``factory(scenario, options)`` that
-returns a :class:`~gpijax.controllers.Controller`, and optionally ``add_arguments(parser)``
-adding its own flags to ``gpijax simulate``. ``options`` is the parsed command line of
-``gpijax simulate`` (an :class:`argparse.Namespace`: the controller's own flags and the shared
-ones, ``policy``, ``contact_probability`` and ``safety``); :func:`gpijax.cli.simulate_options`
-gives one with every flag at its default.
+returns a :class:`~gpijax.controllers.Controller`, optionally its *settings*, a dataclass whose
+fields are declared with :mod:`gpijax.flags` (``gpijax simulate`` then has one flag per field and
+``--set NAME.FIELD=VALUE``; the factory builds it with
+:func:`gpijax.flags.settings_from_options`), and optionally ``add_arguments(parser)`` adding
+other flags of its own. ``options`` is the parsed command line of ``gpijax simulate`` (an
+:class:`argparse.Namespace`: the controller's own flags and the shared ones, ``policy``,
+``contact_probability`` and ``safety``); :func:`gpijax.cli.simulate_options` gives one with
+every flag at its default. ``gpi``'s settings are :class:`~gpijax.settings.SolverSettings`.
 
 gpijax registers ``simple`` and ``gpi`` itself. Other packages register theirs through an
 entry point of the group :data:`ENTRY_POINT_GROUP` (``gpijax.controllers``), named after the
@@ -29,6 +32,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from .errors import GpijaxError
+from .flags import field_specs
+from .settings import SolverSettings
 
 #: The entry-point group other packages register their controllers through.
 ENTRY_POINT_GROUP = "gpijax.controllers"
@@ -38,11 +43,13 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class ControllerEntry:
-    """One registered controller: its name, factory and (optional) flags of ``gpijax simulate``."""
+    """One registered controller: its name, factory, (optional) settings dataclass and (optional)
+    other flags of ``gpijax simulate``."""
 
     name: str
     factory: Callable[[Any, Any], Any]
     add_arguments: Callable[[Any], None] | None = None
+    settings: type | None = None
 
 
 _REGISTRY: dict[str, ControllerEntry] = {}
@@ -54,13 +61,23 @@ def register_controller(
     name: str,
     factory: Callable[[Any, Any], Any],
     add_arguments: Callable[[Any], None] | None = None,
+    settings: type | None = None,
 ) -> ControllerEntry:
     """Register ``factory(scenario, options) -> controller`` under ``name``.
 
-    ``add_arguments(parser)``, if given, adds the controller's own flags to ``gpijax simulate``
-    (every registered controller's flags are on that parser, whichever ``--controller`` is
-    chosen). Registering the same factory again is a no-op; another factory under a taken
-    name is an error.
+    Args:
+        name: the name ``--controller`` takes (one word).
+        factory: ``factory(scenario, options)``, ``options`` the parsed ``gpijax simulate``.
+        add_arguments: ``add_arguments(parser)`` adds flags of the controller's own to
+            ``gpijax simulate`` (every registered controller's flags are on that parser,
+            whichever ``--controller`` is chosen).
+        settings: the controller's settings dataclass, every field declared with
+            :mod:`gpijax.flags`: its flags are generated, and ``--set NAME.FIELD=VALUE`` sets
+            a field.
+
+    Returns:
+        The entry. Registering the same entry again is a no-op; another under a taken name is
+        an error.
     """
     if not isinstance(name, str) or not name or name != name.strip() or " " in name:
         raise GpijaxError(f"controller name must be a non-empty word, got {name!r}")
@@ -68,7 +85,12 @@ def register_controller(
         raise GpijaxError(f"controller {name!r}: factory must be callable, got {factory!r}")
     if add_arguments is not None and not callable(add_arguments):
         raise GpijaxError(f"controller {name!r}: add_arguments must be callable or None")
-    entry = ControllerEntry(name, factory, add_arguments)
+    if settings is not None:
+        try:
+            field_specs(settings)
+        except TypeError as exc:  # not a dataclass, or a field without its flag spec
+            raise GpijaxError(f"controller {name!r}: settings: {exc}") from None
+    entry = ControllerEntry(name, factory, add_arguments, settings)
     old = _REGISTRY.get(name)
     if old is not None:
         if old == entry:
@@ -155,7 +177,6 @@ def _make_gpi(scenario, options):
     else:
         from .cache import solve_cached
         from .progress import print_progress
-        from .settings import SolverSettings
 
         policy, _ = solve_cached(
             scenario,
@@ -175,4 +196,4 @@ def _make_gpi(scenario, options):
 
 
 register_controller("simple", _make_simple)
-register_controller("gpi", _make_gpi)  # its flags are gpijax's own (cli: the solver settings)
+register_controller("gpi", _make_gpi, settings=SolverSettings)
