@@ -235,12 +235,6 @@ def _add_process_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _settings_from_args(args):
-    from .settings import SolverSettings
-
-    return SolverSettings.from_options(args)
-
-
 def _controller_settings() -> dict[str, type]:
     """``name -> settings dataclass`` of the registered controllers that have one."""
     return {e.name: e.settings for e in controllers() if e.settings is not None}
@@ -524,7 +518,7 @@ def cmd_scenario(args) -> int:
 def cmd_solve(args) -> int:
     _check_outputs((args.out, "--out", HDF5_EXTENSIONS))
     scenario = _scenario(args)
-    settings = _settings_from_args(args)
+    settings = command_settings(args)["gpi"]
     from .cache import solve_cached
     from .devices import is_main_process, start_processes
 
@@ -587,7 +581,7 @@ def cmd_info(args) -> int:
 
 def cmd_export(args) -> int:
     _check_outputs((args.out, "--out", HDF5_EXTENSIONS))
-    scenario, settings = _scenario(args), _settings_from_args(args)
+    scenario, settings = _scenario(args), command_settings(args)["gpi"]
     from .mdp_export import export_mdp
 
     export_mdp(scenario, settings, args.out, max_memory_gib=args.max_memory)
@@ -648,6 +642,7 @@ def _set_target(args, section: str, where: str):
 
 
 def _unknown_field(where: str, name: str, section: str, specs: dict) -> GpijaxError:
+    """The error of ``--set SECTION.NAME`` naming no field: the fields, or the closest names."""
     import difflib
 
     names = ", ".join(specs)
