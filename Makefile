@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-dev
 BSTAMP := $(VENV)/.installed-bench
 MINVENV := build/venv-min
 
-.PHONY: demo test test-min lint format bench bench-quick clean
+.PHONY: demo test test-min lint docs format bench bench-quick clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -29,7 +29,12 @@ format: $(STAMP)
 	$(BIN)/ruff format gpijax cec tests benchmarks
 	$(BIN)/ruff check --fix gpijax cec tests benchmarks
 
-test: lint
+# the documentation site (mkdocs.yml, docs/) into site/; --strict: a broken link, reference or
+# docstring fails the build (NO_MKDOCS_2_WARNING: silence the theme's banner about MkDocs 2)
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
+test: lint docs
 	$(BIN)/python -m pytest
 
 # `pip install .` into a fresh venv at the declared minimum versions (tests/constraints-min.txt), then
@@ -49,4 +54,4 @@ bench-quick: $(BSTAMP)
 	$(BIN)/python -m benchmarks.run --quick
 
 clean:
-	rm -rf out .pytest_cache .ruff_cache $(MINVENV)
+	rm -rf out site .cache/mkdocs-jupyter .pytest_cache .ruff_cache $(MINVENV)
