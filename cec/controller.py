@@ -52,14 +52,7 @@ from gpijax.dynamics import error_displacement, tracking_error, wrap_angle
 from gpijax.safety import SafetyCheck
 from gpijax.scenario import Scenario
 
-from .nlp import (
-    build_nlp,
-    margin_sequence,
-    position_noise_std,
-    shape_planes,
-    stage_bounds,
-    terminal_interpolant,
-)
+from .nlp import build_nlp, margin_sequence, shape_planes, stage_bounds, terminal_interpolant
 from .settings import CECSettings
 from .terminal import gpi_terminal
 
@@ -167,8 +160,6 @@ class CECController:
         lay = self.layout
         u, e, _ = lay.split(x)
         u = np.vstack([u[1:], u[-1:]])
-        if e is None:
-            return lay.pack(u, None, self.feasible_slacks(k, self.predict(k, e0, u)), e0)
         # shift the errors and propagate the last one with the repeated control (the NLP's own
         # unwrapped prediction, so the last dynamics gap is zero)
         last = self.predict(k + self.settings.horizon - 1, e[-1], u[-1:])[-1]
@@ -279,8 +270,6 @@ class CECController:
         ``discs`` (obstacle indices: discs, boxes, polygons), or 0 if it passes them on different
         sides or not clearly on one."""
         e = self.layout.split(x)[1]
-        if e is None:
-            return 0.0
         N = self.settings.horizon
         ref = self.ref[(k + np.arange(1, N + 1)) % self.T]
         p = e[:, :2] + ref[:, :2]
@@ -346,7 +335,7 @@ class CECController:
         s = np.asarray(state, dtype=float)
         N, T, dt = self.settings.horizon, self.T, self.scenario.robot.dt
         rb = self.scenario.robot
-        sigma_p = position_noise_std(self.scenario)
+        sigma_p = rb.position_noise_std
         ref = self.ref[(k + np.arange(N + 1)) % T]
         pts = ref[1:, :2].copy()
         for i in range(N):
@@ -375,7 +364,7 @@ class CECController:
             u[i, 1] = np.clip(turn / dt, rb.w_min, rb.w_max)
             e = E[i] = self.predict(k + i, e, u[i : i + 1])[0]
         slacks = self.feasible_slacks(k, E)
-        return self.layout.pack(u, E if self.layout.multiple_shooting else None, slacks, e0)
+        return self.layout.pack(u, E, slacks, e0)
 
     def solve(self, k: int, state, x0=None, rescue: bool = False) -> tuple[np.ndarray, dict]:
         """Solve the NLP of step ``k`` at ``state``: returns ``(decision vector, stats)``.

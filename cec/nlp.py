@@ -1,10 +1,9 @@
 r"""The receding-horizon NLP on the error dynamics (seed eq. 20-24), built once with CasADi.
 
-Decision variables: the controls ``U = (u_0..u_{N-1})``, with multiple shooting also the errors
-``E = (e_1..e_N)``, and slacks ``S`` (one per step and obstacle: the discs, then the boxes and
-polygons), ordered stage by stage (the
-``stages`` layout, which fatrop needs; ``e_0`` is then a variable fixed by its bounds) or in blocks
-(the 0.1.0 order); see :class:`NLPLayout`. Parameters: the current error ``e_0`` (used in
+Decision variables (multiple shooting): the controls ``U = (u_0..u_{N-1})``, the errors
+``E = (e_1..e_N)`` and slacks ``S`` (one per step and obstacle: the discs, then the boxes and
+polygons), ordered stage by stage (the ``stages`` layout, which fatrop needs; ``e_0`` is then a
+variable fixed by its bounds) or in blocks (the 0.1.0 order); see :class:`NLPLayout`. Parameters: the current error ``e_0`` (used in
 ``blocks``), the reference positions ``r_0..r_N``, headings ``α_0..α_{N-1}``, wrapped heading
 increments ``Δα_k = wrap(α_{k+1} - α_k)``, the time slice ``t = (k + N) mod T`` of the terminal
 value and (``terminal="gpi"``) that slice's fitted coefficients (:mod:`cec.terminal`).
@@ -128,7 +127,8 @@ import numpy as np
 
 from gpijax import safety, shapes
 from gpijax.dynamics import error_displacement
-from gpijax.scenario import Scenario
+from gpijax.errors import GpijaxError
+from gpijax.scenario import Cost, Scenario
 
 from .codegen import codegen_enabled, compiled_nlpsol
 from .settings import CECSettings
@@ -150,9 +150,9 @@ class NLPLayout:
     - ``blocks`` (the 0.1.0 order): ``x = (U, E, S)``, ``e_0`` a parameter; rows per step
       (dynamics gap of step k, then the path rows of ``p_{k+1}``).
 
-    Index arrays: ``u_idx`` ``(N, 2)``, ``e_idx`` ``(N, 3)`` for ``e_1..e_N`` (``None`` with single
-    shooting), ``s_idx`` ``(N, n_obs)`` for the slacks of ``p_1..p_N``, ``e0_idx`` ``(3,)`` (``None`` in
-    ``blocks``). ``hard_rows`` ``(n_obs,)`` and ``wall_rows`` ``(N, 2)`` are the constraint rows whose
+    Index arrays: ``u_idx`` ``(N, 2)``, ``e_idx`` ``(N, 3)`` for ``e_1..e_N``, ``s_idx``
+    ``(N, n_obs)`` for the slacks of ``p_1..p_N``, ``e0_idx`` ``(3,)`` (``None`` in ``blocks``).
+    ``hard_rows`` ``(n_obs,)`` and ``wall_rows`` ``(N, 2)`` are the constraint rows whose
     bounds depend on the current position (the hard inner margin of step 1, the workspace ``p_x, p_y``
     of steps 1..N); ``hard_rows`` is empty without a hard margin. ``equality`` flags the rows that are
     equalities (the dynamics gaps), as fatrop's structure detection wants them. ``compiled``: the
@@ -163,7 +163,6 @@ class NLPLayout:
 
     N: int
     n_obs: int
-    multiple_shooting: bool
     order: str = "blocks"
     n_x: int = 0
     u_idx: np.ndarray | None = None
@@ -178,18 +177,17 @@ class NLPLayout:
     planes: tuple = ()
 
     def split(self, x: np.ndarray):
-        """``(U (N, 2), E (N, 3) or None, S (N, n_obs))`` from a decision vector."""
+        """``(U (N, 2), E (N, 3), S (N, n_obs))`` from a decision vector."""
         x = np.asarray(x, dtype=float).ravel()
-        e = x[self.e_idx] if self.e_idx is not None else None
-        return x[self.u_idx], e, x[self.s_idx]
+        return x[self.u_idx], x[self.e_idx], x[self.s_idx]
 
     def pack(self, u, e=None, s=None, e0=None) -> np.ndarray:
-        """The decision vector of a plan: controls ``u`` ``(N, 2)``, errors ``e`` ``(N, 3)`` (multiple
-        shooting), slacks ``s`` ``(N, n_obs)`` (default 0) and, in ``stages``, the current error ``e0``
+        """The decision vector of a plan: controls ``u`` ``(N, 2)``, errors ``e`` ``(N, 3)`` (default
+        0), slacks ``s`` ``(N, n_obs)`` (default 0) and, in ``stages``, the current error ``e0``
         (default 0; its bounds fix it anyway)."""
         x = np.zeros(self.n_x)
         x[self.u_idx] = u
-        if self.e_idx is not None and e is not None:
+        if e is not None:
             x[self.e_idx] = e
         if s is not None:
             x[self.s_idx] = s
@@ -206,11 +204,6 @@ FATROP_MU_INIT = 1e-4
 #: with ``d_1 ≥ d_0`` exactly, a robot facing the disc has the single feasible speed ``v_0 = 0``,
 #: and IPOPT then may report the problem infeasible.
 HARD_SLACK = 0.25
-
-
-def position_noise_std(scenario: Scenario) -> float:
-    """``σ_p``: the largest standard deviation of the robot's position noise (m per step)."""
-    return scenario.robot.position_noise_std
 
 
 def prediction_std(scenario: Scenario, horizon: int) -> np.ndarray:
@@ -320,27 +313,63 @@ def hard_margin(
     return float(min(settings.hard_margin, m[0]))
 
 
-def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function | None = None):
-    """Build the NLP solver once. Returns ``(solver, layout, bounds)``; parameters as documented above.
+@dataclass
+class _Problem:
+    """What the pieces of the NLP share: the scenario's constants and the symbols.
 
-    ``bounds`` holds the constant bounds; the rows in ``layout.hard_rows`` and ``layout.wall_rows``
-    (and, in the ``stages`` layout, the bounds of ``e_0``) are set per solve with :func:`stage_bounds`.
+    ``e``, ``u``, ``s``: the errors ``e_0..e_N`` (``e_0`` a parameter in ``blocks``), controls
+    ``u_0..u_{N-1}`` and slacks ``s_1..s_N``; ``R``, ``A``, ``D``: the reference positions
+    ``r_0..r_N``, headings ``α_0..α_{N-1}`` and wrapped increments; ``t_term``, ``th_term``: the
+    terminal slice and its fitted coefficients; ``p``: the parameter vector. ``P``: the predicted
+    positions ``p_0..p_N``; ``S_shape[k]``: the smooth margins of the boxes and polygons at ``p_k``
+    (built once per step and shape, shared by the costs and the rows).
     """
-    N = settings.horizon
-    dt = scenario.robot.dt
-    c = scenario.cost
-    obstacles = scenario.world.obstacles  # the discs
-    planes = shape_planes(scenario.world)  # then the boxes and polygons
-    delta = settings.shape_smoothing
-    n_obs = len(obstacles) + len(planes)
-    sigma_p = position_noise_std(scenario)
-    margins = margin_sequence(settings, scenario)
-    band = float(margins[-1]) + sigma_p  # where the stop and facing costs act (ramp over σ_p)
-    multiple = settings.shooting == "multiple"
-    stages = settings.layout == "stages"
 
-    # symbols: the errors e_0..e_N (e_0 a parameter in "blocks"), controls u_0..u_{N-1},
-    # slacks s_1..s_N of the disc rows of p_1..p_N
+    scenario: Scenario
+    settings: CECSettings
+    obstacles: tuple
+    planes: tuple
+    margins: np.ndarray
+    sigma_p: float
+    band: float
+    cost_model: Cost
+    e: list
+    u: list
+    s: list
+    R: ca.SX
+    A: ca.SX
+    D: ca.SX
+    t_term: ca.SX
+    th_term: ca.SX
+    p: ca.SX
+    P: list = dataclasses.field(default_factory=list)
+    S_shape: list = dataclasses.field(default_factory=list)
+
+    @property
+    def N(self) -> int:
+        return self.settings.horizon
+
+    @property
+    def n_obs(self) -> int:
+        return len(self.obstacles) + len(self.planes)
+
+    @property
+    def stages(self) -> bool:
+        return self.settings.layout == "stages"
+
+    def tracking(self, e):
+        """``ℓ_e(e)``, the stage cost's state part (:func:`stage_cost_model`)."""
+        eps = self.settings.norm_eps
+        return self.cost_model.tracking_cost(e[0], e[1], e[2], cos=ca.cos, sqrt=ca.sqrt, eps=eps)
+
+
+def _problem(scenario: Scenario, settings: CECSettings) -> _Problem:
+    """The symbols and constants of the NLP (positions not yet predicted)."""
+    N = settings.horizon
+    planes = shape_planes(scenario.world)  # after the discs: the boxes and polygons
+    n_obs = len(scenario.world.obstacles) + len(planes)
+    sigma_p = scenario.robot.position_noise_std
+    margins = margin_sequence(settings, scenario)
     e_sym = [ca.SX.sym(f"e{k}", 3) for k in range(N + 1)]
     u_sym = [ca.SX.sym(f"u{k}", 2) for k in range(N)]
     s_sym = [ca.SX.sym(f"s{k + 1}", n_obs) for k in range(N)]
@@ -352,156 +381,222 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     th_term = ca.SX.sym("theta_term", len(FEATURES) if settings.terminal == "gpi" else 0)
     # the parameters start with e_0 in both layouts (in "stages" that slot is unused: e_0 is a
     # variable there), so one parameter vector serves both
-    e0_slot = ca.SX.sym("e0_unused", 3) if stages else e_sym[0]
-    p = ca.vertcat(e0_slot, ca.vec(R_), A_, D_, t_term, th_term)
+    e0_slot = ca.SX.sym("e0_unused", 3) if settings.layout == "stages" else e_sym[0]
+    return _Problem(
+        scenario=scenario,
+        settings=settings,
+        obstacles=scenario.world.obstacles,
+        planes=planes,
+        margins=margins,
+        sigma_p=sigma_p,
+        band=float(margins[-1]) + sigma_p,  # where the stop and facing costs act (ramp over σ_p)
+        cost_model=stage_cost_model(scenario, settings),
+        e=e_sym,
+        u=u_sym,
+        s=s_sym,
+        R=R_,
+        A=A_,
+        D=D_,
+        t_term=t_term,
+        th_term=th_term,
+        p=ca.vertcat(e0_slot, ca.vec(R_), A_, D_, t_term, th_term),
+    )
 
-    R0, R1 = c.R
-    cost_model = stage_cost_model(scenario, settings)
-    eps = settings.norm_eps
 
-    def tracking(e):
-        return cost_model.tracking_cost(e[0], e[1], e[2], cos=ca.cos, sqrt=ca.sqrt, eps=eps)
+def _dynamics_gaps(pb: _Problem) -> list:
+    """``gaps[k] = e_{k+1} − g(e_k, u_k)``, the dynamics rows of step k (multiple shooting)."""
+    dt, R_ = pb.scenario.robot.dt, pb.R
+    gaps = []
+    for k in range(pb.N):
+        nxt = _error_step(pb.e[k], pb.u[k], R_[:, k], R_[:, k + 1], pb.A[k], pb.D[k], dt)
+        gaps.append(pb.e[k + 1] - nxt)
+    return gaps
 
-    # the predicted errors: decision variables (multiple shooting) or the rollout (single)
-    E = [e_sym[0]]
-    gaps = []  # gaps[k] = e_{k+1} - g(e_k, u_k), the dynamics rows of step k
-    for k in range(N):
-        nxt = _error_step(E[k], u_sym[k], R_[:, k], R_[:, k + 1], A_[k], D_[k], dt)
-        if multiple:
-            gaps.append(e_sym[k + 1] - nxt)
-            E.append(e_sym[k + 1])
-        else:
-            E.append(nxt)
-    P = [E[k][:2] + R_[:, k] for k in range(N + 1)]  # predicted positions p_0..p_N
-    # the smooth margins s_i(p_k) of the boxes and polygons, built once per step and shape
-    S_shape = [[polygon_margin(P[k], nrm, off, delta) for nrm, off in planes] for k in range(N + 1)]
 
-    cost = 0
-    for k in range(N):
-        u = u_sym[k]
-        stage = tracking(E[k]) + R0 * u[0] ** 2 + R1 * u[1] ** 2
-        if settings.stop_weight > 0:
-            slow = ca.fmax(0.0, settings.stop_speed - u[0]) ** 2
-            for cx, cy, rad in obstacles:
-                stage += settings.stop_weight * _depth(P[k], cx, cy, rad + band, sigma_p) * slow
-            for sk in S_shape[k]:
-                stage += settings.stop_weight * _shape_depth(sk, band, sigma_p) * slow
-        cost += c.gamma**k * stage
-    if settings.face_weight > 0 and N > 1:
-        th = E[1][2] + A_[1]  # θ_1, the heading the robot will have after this step
-        pk, face = P[1], 0
-        for cx, cy, rad in obstacles:
-            dist = ca.sqrt((pk[0] - cx) ** 2 + (pk[1] - cy) ** 2 + 1e-12)
-            inward = -(ca.cos(th) * (pk[0] - cx) + ca.sin(th) * (pk[1] - cy)) / dist
-            face += _depth(pk, cx, cy, rad + band, sigma_p) * ca.fmax(0.0, inward) ** 2
-        for (nrm, off), sk in zip(planes, S_shape[1], strict=True):
-            nx, ny = polygon_normal(pk, nrm, off, delta)
-            inward = -(ca.cos(th) * nx + ca.sin(th) * ny)
-            face += _shape_depth(sk, band, sigma_p) * ca.fmax(0.0, inward) ** 2
-        cost += c.gamma * settings.face_weight * face
-    eN = E[-1]
-    if settings.terminal == "quadratic":
-        cost += c.gamma**N * settings.terminal_weight * tracking(eN)
-    elif settings.terminal == "gpi":
+def _predict_positions(pb: _Problem) -> None:
+    """Set ``pb.P``, the predicted positions ``p_k = ē_k + r_k``, and ``pb.S_shape``, the boxes'
+    and polygons' smooth margins there (:func:`polygon_margin`)."""
+    pb.P = [pb.e[k][:2] + pb.R[:, k] for k in range(pb.N + 1)]
+    delta = pb.settings.shape_smoothing
+    pb.S_shape = [[polygon_margin(pk, nrm, off, delta) for nrm, off in pb.planes] for pk in pb.P]
+
+
+def _stage_cost(pb: _Problem, k: int):
+    """Stage ``k``'s cost ``ℓ_e(e_k) + u_kᵀ R u_k`` plus the stop cost at ``p_k`` (undiscounted)."""
+    st, u = pb.settings, pb.u[k]
+    R0, R1 = pb.scenario.cost.R
+    stage = pb.tracking(pb.e[k]) + R0 * u[0] ** 2 + R1 * u[1] ** 2
+    if st.stop_weight > 0:
+        slow = ca.fmax(0.0, st.stop_speed - u[0]) ** 2
+        for cx, cy, rad in pb.obstacles:
+            stage += st.stop_weight * _depth(pb.P[k], cx, cy, rad + pb.band, pb.sigma_p) * slow
+        for sk in pb.S_shape[k]:
+            stage += st.stop_weight * _shape_depth(sk, pb.band, pb.sigma_p) * slow
+    return stage
+
+
+def _facing_cost(pb: _Problem):
+    """``Σ_j a_j(p_1) max(0, −t(θ_1)ᵀ n_j(p_1))²``, the facing cost before its weight."""
+    th = pb.e[1][2] + pb.A[1]  # θ_1, the heading the robot will have after this step
+    pk, face = pb.P[1], 0
+    for cx, cy, rad in pb.obstacles:
+        dist = ca.sqrt((pk[0] - cx) ** 2 + (pk[1] - cy) ** 2 + 1e-12)
+        inward = -(ca.cos(th) * (pk[0] - cx) + ca.sin(th) * (pk[1] - cy)) / dist
+        face += _depth(pk, cx, cy, rad + pb.band, pb.sigma_p) * ca.fmax(0.0, inward) ** 2
+    delta = pb.settings.shape_smoothing
+    for (nrm, off), sk in zip(pb.planes, pb.S_shape[1], strict=True):
+        nx, ny = polygon_normal(pk, nrm, off, delta)
+        inward = -(ca.cos(th) * nx + ca.sin(th) * ny)
+        face += _shape_depth(sk, pb.band, pb.sigma_p) * ca.fmax(0.0, inward) ** 2
+    return face
+
+
+def _terminal_cost(pb: _Problem, value_fn: ca.Function | None):
+    """``γ^N V_f(e_N)`` of ``settings.terminal`` (``None`` for ``none``)."""
+    st, eN, gamma_N = pb.settings, pb.e[-1], pb.scenario.cost.gamma**pb.N
+    if st.terminal == "quadratic":
+        return gamma_N * st.terminal_weight * pb.tracking(eN)
+    if st.terminal == "gpi":
         phi = features(eN[0], eN[1], eN[2], cos=ca.cos, sin=ca.sin, sqrt=ca.sqrt)
-        cost += c.gamma**N * ca.dot(ca.vertcat(*phi), th_term)
-    elif settings.terminal == "gpi-table":
+        return gamma_N * ca.dot(ca.vertcat(*phi), pb.th_term)
+    if st.terminal == "gpi-table":
         if value_fn is None:
             raise ValueError("terminal='gpi-table' needs a value function")
-        cost += c.gamma**N * value_fn(ca.vertcat(t_term, eN))
-    if n_obs:
-        s_all = ca.vertcat(*s_sym)
-        cost += settings.slack_weight * (ca.sum1(s_all) + ca.sumsqr(s_all))
+        return gamma_N * value_fn(ca.vertcat(pb.t_term, eN))
+    return None
 
-    # the path rows of p_k, k = 1..N: discs (soft), hard margin (k = 1), workspace
-    x0, x1, y0, y1 = scenario.world.workspace
-    hard = settings.hard_margin is not None
 
-    def path_rows(k):
-        pk, rows = P[k], []
-        for j, (cx, cy, rad) in enumerate(obstacles):
-            d2 = (pk[0] - cx) ** 2 + (pk[1] - cy) ** 2
-            rows.append(("disc", d2 + s_sym[k - 1][j], [(rad + margins[k - 1]) ** 2], [ca.inf]))
-            if hard and k == 1:
-                rows.append(("hard", d2, [0.0], [ca.inf]))  # bound set per solve
-        for i, sk in enumerate(S_shape[k]):  # boxes and polygons: the smooth margin, in m
-            j = len(obstacles) + i
-            rows.append(("shape", sk + s_sym[k - 1][j], [margins[k - 1]], [ca.inf]))
-            if hard and k == 1:
-                rows.append(("hard", sk, [0.0], [ca.inf]))  # bound set per solve
-        rows.append(("wall", pk, [x0, y0], [x1, y1]))  # shrunk per solve with wall_margin
-        return rows
+def _objective(pb: _Problem, value_fn: ca.Function | None):
+    """The NLP's cost (module docstring): discounted stages, facing, terminal, slack penalty."""
+    st, gamma = pb.settings, pb.scenario.cost.gamma
+    cost = 0
+    for k in range(pb.N):
+        cost += gamma**k * _stage_cost(pb, k)
+    if st.face_weight > 0 and pb.N > 1:
+        cost += gamma * st.face_weight * _facing_cost(pb)
+    terminal = _terminal_cost(pb, value_fn)
+    if terminal is not None:
+        cost += terminal
+    if pb.n_obs:
+        s_all = ca.vertcat(*pb.s)
+        cost += st.slack_weight * (ca.sum1(s_all) + ca.sumsqr(s_all))
+    return cost
 
-    # constraint rows in the layout's order: "stages" groups stage k's gap with p_k's rows;
-    # "blocks" (0.1.0) puts step k's gap before the rows of p_{k+1}
+
+def _path_rows(pb: _Problem, k: int) -> list:
+    """The rows ``(kind, expression, lower, upper)`` of ``p_k``, k = 1..N: discs (soft), the boxes
+    and polygons (soft, in m), their hard margin (k = 1, bound set per solve), the workspace
+    (shrunk per solve with ``wall_margin``)."""
+    x0, x1, y0, y1 = pb.scenario.world.workspace
+    hard = pb.settings.hard_margin is not None and k == 1
+    pk, slack, m, rows = pb.P[k], pb.s[k - 1], pb.margins[k - 1], []
+    for j, (cx, cy, rad) in enumerate(pb.obstacles):
+        d2 = (pk[0] - cx) ** 2 + (pk[1] - cy) ** 2
+        rows.append(("disc", d2 + slack[j], [(rad + m) ** 2], [ca.inf]))
+        if hard:
+            rows.append(("hard", d2, [0.0], [ca.inf]))
+    for i, sk in enumerate(pb.S_shape[k]):
+        rows.append(("shape", sk + slack[len(pb.obstacles) + i], [m], [ca.inf]))
+        if hard:
+            rows.append(("hard", sk, [0.0], [ca.inf]))
+    rows.append(("wall", pk, [x0, y0], [x1, y1]))
+    return rows
+
+
+def _constraint_rows(pb: _Problem, gaps: list) -> tuple[list, list, list, np.ndarray]:
+    """``(g, lbg, ubg, kinds)`` in the layout's order: ``stages`` groups stage k's gap with
+    ``p_k``'s rows; ``blocks`` (0.1.0) puts step k's gap before the rows of ``p_{k+1}``."""
     groups = []
-    for k in range(N + 1):
-        if stages:
-            groups += ([("gap", gaps[k], [0.0] * 3, [0.0] * 3)] if k < N else []) + (
-                path_rows(k) if k > 0 else []
-            )
-        elif k < N:
-            groups += ([("gap", gaps[k], [0.0] * 3, [0.0] * 3)] if multiple else []) + path_rows(
-                k + 1
-            )
+    for k in range(pb.N + 1):
+        gap = [("gap", gaps[k], [0.0] * 3, [0.0] * 3)] if k < pb.N else []
+        if pb.stages:
+            groups += gap + (_path_rows(pb, k) if k > 0 else [])
+        elif k < pb.N:
+            groups += gap + _path_rows(pb, k + 1)
     g, lbg, ubg, kinds = [], [], [], []
     for kind, expr, lo, hi in groups:
         g.append(expr)
         lbg += lo
         ubg += hi
         kinds += [kind] * len(lo)
-    kinds = np.array(kinds)
-    hard_rows = np.flatnonzero(kinds == "hard")
-    wall_rows = np.flatnonzero(kinds == "wall").reshape(N, 2)
+    return g, lbg, ubg, np.array(kinds)
 
-    # decision vector in the layout's order: (name, index, symbol) blocks
-    if stages:
-        blocks = [("e", 0, e_sym[0])]
-        for k in range(N):
-            blocks += [("u", k, u_sym[k])] + ([("s", k - 1, s_sym[k - 1])] if k > 0 else [])
-            blocks.append(("e", k + 1, e_sym[k + 1]))
-        blocks.append(("s", N - 1, s_sym[N - 1]))
+
+def _decision_vector(pb: _Problem) -> tuple[ca.SX, dict]:
+    """The decision vector in the layout's order and ``where[name, k]``, the indices of block
+    ``(name, k)`` in it (``e``: e_k; ``u``: u_k; ``s``: the slacks of p_{k+1})."""
+    if pb.stages:
+        blocks = [("e", 0, pb.e[0])]
+        for k in range(pb.N):
+            blocks += [("u", k, pb.u[k])] + ([("s", k - 1, pb.s[k - 1])] if k > 0 else [])
+            blocks.append(("e", k + 1, pb.e[k + 1]))
+        blocks.append(("s", pb.N - 1, pb.s[pb.N - 1]))
     else:
-        blocks = [("u", k, u) for k, u in enumerate(u_sym)]
-        blocks += [("e", k + 1, e) for k, e in enumerate(e_sym[1:])] if multiple else []
-        blocks += [("s", k, s) for k, s in enumerate(s_sym)]
-    x = ca.vertcat(*(b[2] for b in blocks))
+        blocks = [("u", k, u) for k, u in enumerate(pb.u)]
+        blocks += [("e", k + 1, e) for k, e in enumerate(pb.e[1:])]
+        blocks += [("s", k, s) for k, s in enumerate(pb.s)]
     where, offset = {}, 0
     for name, k, sym in blocks:
         where[name, k] = np.arange(offset, offset + sym.numel())
         offset += sym.numel()
+    return ca.vertcat(*(b[2] for b in blocks)), where
+
+
+def _layout(pb: _Problem, x: ca.SX, where: dict, kinds: np.ndarray) -> NLPLayout:
+    """The :class:`NLPLayout` of the decision vector ``x`` (blocks ``where``) and rows ``kinds``."""
 
     def idx(name, ks):
         return np.stack([where[name, k] for k in ks]).astype(int)
 
-    lay = NLPLayout(
+    N = pb.N
+    return NLPLayout(
         N=N,
-        n_obs=n_obs,
-        multiple_shooting=multiple,
-        order=settings.layout,
+        n_obs=pb.n_obs,
+        order=pb.settings.layout,
         n_x=int(x.numel()),
         u_idx=idx("u", range(N)),
-        e_idx=idx("e", range(1, N + 1)) if multiple else None,
+        e_idx=idx("e", range(1, N + 1)),
         s_idx=idx("s", range(N)),
-        e0_idx=where["e", 0] if stages else None,
-        hard_rows=hard_rows,
-        wall_rows=wall_rows,
+        e0_idx=where["e", 0] if pb.stages else None,
+        hard_rows=np.flatnonzero(kinds == "hard"),
+        wall_rows=np.flatnonzero(kinds == "wall").reshape(N, 2),
         equality=kinds == "gap",
-        n_discs=len(obstacles),
-        planes=planes,
+        n_discs=len(pb.obstacles),
+        planes=pb.planes,
     )
-    nlp = {"x": x, "p": p, "f": cost, "g": ca.vertcat(*g)}
+
+
+def _constant_bounds(robot, layout: NLPLayout, lbg: list, ubg: list) -> dict:
+    """``lbx``, ``ubx`` (control limits, slacks ≥ 0), ``lbg``, ``ubg`` as arrays."""
+    lbx, ubx = np.full(layout.n_x, -np.inf), np.full(layout.n_x, np.inf)
+    lbx[layout.u_idx], ubx[layout.u_idx] = [robot.v_min, robot.w_min], [robot.v_max, robot.w_max]
+    lbx[layout.s_idx] = 0.0
+    return {"lbx": lbx, "ubx": ubx, "lbg": np.array(lbg, float), "ubg": np.array(ubg, float)}
+
+
+def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function | None = None):
+    """Build the NLP solver once. Returns ``(solver, layout, bounds)``; parameters as documented above.
+
+    ``bounds`` holds the constant bounds; the rows in ``layout.hard_rows`` and ``layout.wall_rows``
+    (and, in the ``stages`` layout, the bounds of ``e_0``) are set per solve with :func:`stage_bounds`.
+    ``value_fn``: the value table of ``terminal="gpi-table"`` (:func:`terminal_interpolant`).
+    """
+    if settings.shooting != "multiple":  # the field goes with cec.settings' next revision
+        raise GpijaxError(f"shooting={settings.shooting!r} was dropped: multiple shooting only")
+    pb = _problem(scenario, settings)
+    gaps = _dynamics_gaps(pb)
+    _predict_positions(pb)
+    cost = _objective(pb, value_fn)
+    g, lbg, ubg, kinds = _constraint_rows(pb, gaps)
+    x, where = _decision_vector(pb)
+    lay = _layout(pb, x, where, kinds)
+    nlp = {"x": x, "p": pb.p, "f": cost, "g": ca.vertcat(*g)}
     opts = solver_options(settings, lay)
     if codegen_enabled(settings.codegen):
         solver, lay.compiled = compiled_nlpsol("cec", settings.solver, nlp, opts)
     else:
         solver = ca.nlpsol("cec", settings.solver, nlp, opts)
-    rb = scenario.robot
-    lbx, ubx = np.full(lay.n_x, -np.inf), np.full(lay.n_x, np.inf)
-    lbx[lay.u_idx], ubx[lay.u_idx] = [rb.v_min, rb.w_min], [rb.v_max, rb.w_max]
-    lbx[lay.s_idx] = 0.0
-    bounds = {"lbx": lbx, "ubx": ubx, "lbg": np.array(lbg, float), "ubg": np.array(ubg, float)}
-    return solver, lay, bounds
+    return solver, lay, _constant_bounds(scenario.robot, lay, lbg, ubg)
 
 
 def stage_bounds(
@@ -523,7 +618,7 @@ def stage_bounds(
     px, py = float(position[0]), float(position[1])
     m = margin_sequence(settings, scenario) if margins is None else margins
     if layout.hard_rows is not None and layout.hard_rows.size:
-        sigma_p = position_noise_std(scenario)
+        sigma_p = scenario.robot.position_noise_std
         slack = HARD_SLACK * sigma_p
         h = hard_margin(settings, scenario, m)
         for j, (cx, cy, rad) in enumerate(scenario.world.obstacles):
