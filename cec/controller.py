@@ -105,17 +105,17 @@ class CECController:
         self.reset()
 
     def reset(self) -> None:
+        """Forget the episode: counters, the previous plan and its multipliers."""
         self.failures = 0
         self.rescues = 0
         self.escapes = 0
         self.stopped_in_margin = 0
         self.overrides = 0
-        self.steps = 0
+        #: per step of this episode: the solver iterations (-1: none reported)
         self.iterations: list[int] = []
         self._x = None
         self._lam_x = None
         self._lam_g = None
-        self.last_stats: dict = {}
         self._step_key, self._step_data = None, None
         self._last_detour: int | None = None
 
@@ -145,26 +145,31 @@ class CECController:
             )
         return np.array(rows)
 
+    def _plan(self, k: int, e0: np.ndarray, u: np.ndarray, e: np.ndarray | None = None):
+        """The decision vector of step ``k`` of controls ``u`` ``(N, 2)`` from ``e_0``: errors ``e``
+        (default: their prediction, :meth:`predict`) and slacks that make the obstacle rows hold
+        (:meth:`feasible_slacks`)."""
+        e = self.predict(k, e0, u) if e is None else e
+        return self.layout.pack(u, e, self.feasible_slacks(k, e), e0)
+
     def _initial_guess(self, k: int, e0: np.ndarray) -> np.ndarray:
+        """The warm start: the previous plan :meth:`shifted`, or (cold) half speed, errors held
+        (measured: fewer iterations than their prediction)."""
         if self._x is not None and self.settings.warm_start:
             return self.shifted(k, e0, self._x)
-        # cold start: half speed, errors held (measured: fewer iterations than their prediction)
         N = self.settings.horizon
         u = np.tile([0.5 * (self.scenario.robot.v_min + self.scenario.robot.v_max), 0.0], (N, 1))
-        e = np.tile(e0, (N, 1))
-        return self.layout.pack(u, e, self.feasible_slacks(k, e), e0)
+        return self._plan(k, e0, u, np.tile(e0, (N, 1)))
 
     def shifted(self, k: int, e0: np.ndarray, x: np.ndarray) -> np.ndarray:
         """Plan ``x`` of step ``k - 1`` shifted by one step as a guess for step ``k``: the last
         control repeated, its error predicted, slacks made feasible."""
-        lay = self.layout
-        u, e, _ = lay.split(x)
+        u, e, _ = self.layout.split(x)
         u = np.vstack([u[1:], u[-1:]])
         # shift the errors and propagate the last one with the repeated control (the NLP's own
         # unwrapped prediction, so the last dynamics gap is zero)
         last = self.predict(k + self.settings.horizon - 1, e[-1], u[-1:])[-1]
-        e = np.vstack([e[1:], last[None]])
-        return lay.pack(u, e, self.feasible_slacks(k, e), e0)
+        return self._plan(k, e0, u, np.vstack([e[1:], last[None]]))
 
     def predict(self, k: int, e0: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The NLP's noise-free prediction ``e_1..e_n`` from ``e_0`` at step ``k`` under controls
@@ -218,9 +223,7 @@ class CECController:
             u[i, 1] = np.clip(turn / dt, rb.w_min, rb.w_max)
             u[i, 0] = rb.v_min if abs(turn) > 0.5 else 0.5 * (rb.v_min + rb.v_max)
             th += dt * u[i, 1]
-        e0 = tracking_error(s, self.ref[k % self.T])
-        e = self.predict(k, e0, u)
-        return self.layout.pack(u, e, self.feasible_slacks(k, e), e0)
+        return self._plan(k, tracking_error(s, self.ref[k % self.T]), u)
 
     def stop_guess(self, k: int, state) -> np.ndarray:
         """The plan that brakes to ``v_min`` and stops turning, with its predicted errors and
@@ -228,8 +231,7 @@ class CECController:
         relaxed workspace hold at the current position), so a solve from it starts feasible."""
         e0 = tracking_error(np.asarray(state, dtype=float), self.ref[k % self.T])
         u = np.tile([self.scenario.robot.v_min, 0.0], (self.settings.horizon, 1))
-        e = self.predict(k, e0, u)
-        return self.layout.pack(u, e, self.feasible_slacks(k, e), e0)
+        return self._plan(k, e0, u)
 
     def feasible_slacks(self, k: int, e: np.ndarray) -> np.ndarray:
         """Slacks ``(N, n_obs)`` that make the soft obstacle rows of the predicted errors
@@ -363,8 +365,7 @@ class CECController:
             turn = wrap_angle(np.arctan2(aim[1], aim[0]) - th)
             u[i, 1] = np.clip(turn / dt, rb.w_min, rb.w_max)
             e = E[i] = self.predict(k + i, e, u[i : i + 1])[0]
-        slacks = self.feasible_slacks(k, E)
-        return self.layout.pack(u, E, slacks, e0)
+        return self._plan(k, e0, u, E)
 
     def solve(self, k: int, state, x0=None, rescue: bool = False) -> tuple[np.ndarray, dict]:
         """Solve the NLP of step ``k`` at ``state``: returns ``(decision vector, stats)``.
@@ -411,58 +412,16 @@ class CECController:
 
     # ------------------------------------------------------------------ protocol
     def control(self, k: int, state) -> tuple[float, float]:
-        self.steps += 1
+        """The control of step ``k`` at ``state``: the first of the best plan of the step's
+        solves (warm start, detours, escapes, rescue), or the fallback when they all failed;
+        clipped to the limits and checked by the last-resort :attr:`check`."""
         x, stats = self.solve(k, state)
         iters = _add_iterations(-1, stats)
-        crossed = self.crossed_discs(k) if self.settings.detour else []
-        if crossed:
-            solved = np.isfinite(self._objective(x, stats))
-            taken = self.plan_side(k, x, crossed) if solved else 0.0
-            last = self._last_detour
-            if taken and not self.settings.detour_recheck:
-                sides = []  # the plan passes every disc on one side: keep it
-            elif solved and last is not None and k - last < self.settings.effective_detour_period:
-                sides = []  # undecided, but the detours were solved a few steps ago
-            else:
-                sides = [sd for sd in (1.0, -1.0) if sd != taken]
-                self._last_detour = k
-            guesses = (self.detour_guess(k, state, side) for side in sides)
-            x, stats, iters = self._best_of(
-                k, state, guesses, x, stats, iters, self.settings.detour_hysteresis
-            )
-        j = self._parked_beside(state, x, stats) if self.settings.escape else None
-        if j is not None:
-            # parked inside a disc's first-step margin: noise pushes a stopped robot in and it
-            # cannot back away, so also solve from guesses that turn along the disc and leave
-            guesses = (self.escape_guess(k, state, j, side) for side in (1.0, -1.0))
-            x, stats, iters = self._best_of(k, state, guesses, x, stats, iters)
-            self.escapes += 1
-        if not self._ok(x, stats) and self.settings.rescue and self.settings.solver != "ipopt":
-            self.rescues += 1  # the step's solves failed: IPOPT from the stopping plan, then
-            for guess in (self.stop_guess(k, state), None):  # from the warm start
-                x, stats = self.solve(k, state, x0=guess, rescue=True)
-                iters = _add_iterations(iters, stats)
-                if self._ok(x, stats):
-                    break
-        self.last_stats = stats
+        x, stats, iters = self._detours(k, state, x, stats, iters)
+        x, stats, iters = self._escape(k, state, x, stats, iters)
+        x, stats, iters = self._rescue_step(k, state, x, stats, iters)
         self.iterations.append(iters)
-        if self._ok(x, stats):
-            sol = stats["sol"]
-            self._x = x
-            self._lam_x = np.asarray(sol["lam_x"]).ravel()
-            self._lam_g = np.asarray(sol["lam_g"]).ravel()
-            u = self.layout.split(x)[0][0]
-        else:
-            self.failures += 1
-            if self._x is not None:
-                plan = self.layout.split(self._x)[0]
-                u = plan[1] if len(plan) > 1 else plan[0]
-                self._x = self._x.copy()
-                self._x[self.layout.u_idx] = np.vstack([plan[1:], plan[-1:]])
-            else:
-                u = np.array([self.scenario.robot.v_min, 0.0])
-            u = self._safe_fallback(state, u)
-            self._lam_x = self._lam_g = None
+        u = self._adopt(state, x, stats)
         rb = self.scenario.robot
         v = min(max(float(u[0]), rb.v_min), rb.v_max)
         w = min(max(float(u[1]), rb.w_min), rb.w_max)
@@ -473,6 +432,71 @@ class CECController:
         if v < STOPPED_SPEED and self._clearance(state) < self.margins[0]:
             self.stopped_in_margin += 1
         return v, w
+
+    def _detours(self, k: int, state, x, stats, iters: int):
+        """Where the reference crosses an obstacle's margin, also solve from the detour guesses of
+        the sides the plan has not taken (not when it passes every crossed obstacle on one side,
+        bar ``detour_recheck``, nor while an undecided plan's last detours are recent); returns
+        :meth:`_best_of`'s ``(x, stats, iters)``."""
+        crossed = self.crossed_discs(k) if self.settings.detour else []
+        if not crossed:
+            return x, stats, iters
+        solved = np.isfinite(self._objective(x, stats))
+        taken = self.plan_side(k, x, crossed) if solved else 0.0
+        last = self._last_detour
+        if taken and not self.settings.detour_recheck:
+            sides = []  # the plan passes every disc on one side: keep it
+        elif solved and last is not None and k - last < self.settings.effective_detour_period:
+            sides = []  # undecided, but the detours were solved a few steps ago
+        else:
+            sides = [sd for sd in (1.0, -1.0) if sd != taken]
+            self._last_detour = k
+        guesses = (self.detour_guess(k, state, side) for side in sides)
+        return self._best_of(k, state, guesses, x, stats, iters, self.settings.detour_hysteresis)
+
+    def _escape(self, k: int, state, x, stats, iters: int):
+        """Parked inside an obstacle's first-step margin: noise pushes a stopped robot in and it
+        cannot back away, so also solve from guesses that turn along the obstacle and leave."""
+        j = self._parked_beside(state, x, stats) if self.settings.escape else None
+        if j is None:
+            return x, stats, iters
+        self.escapes += 1
+        guesses = (self.escape_guess(k, state, j, side) for side in (1.0, -1.0))
+        return self._best_of(k, state, guesses, x, stats, iters)
+
+    def _rescue_step(self, k: int, state, x, stats, iters: int):
+        """When the step's solves failed (a solver other than IPOPT): IPOPT from the stopping
+        plan, then from the warm start, until one succeeds."""
+        if self._ok(x, stats) or not self.settings.rescue or self.settings.solver == "ipopt":
+            return x, stats, iters
+        self.rescues += 1
+        for guess in (self.stop_guess(k, state), None):
+            x, stats = self.solve(k, state, x0=guess, rescue=True)
+            iters = _add_iterations(iters, stats)
+            if self._ok(x, stats):
+                break
+        return x, stats, iters
+
+    def _adopt(self, state, x, stats) -> np.ndarray:
+        """The plan's first control when the solve succeeded (kept, with its multipliers, for the
+        next warm start); else a failure: the old plan's next control (the old plan shifted) or
+        ``(v_min, 0)``, made safe by :meth:`_safe_fallback`."""
+        if self._ok(x, stats):
+            sol = stats["sol"]
+            self._x = x
+            self._lam_x = np.asarray(sol["lam_x"]).ravel()
+            self._lam_g = np.asarray(sol["lam_g"]).ravel()
+            return self.layout.split(x)[0][0]
+        self.failures += 1
+        if self._x is not None:
+            plan = self.layout.split(self._x)[0]
+            u = plan[1] if len(plan) > 1 else plan[0]
+            self._x = self._x.copy()
+            self._x[self.layout.u_idx] = np.vstack([plan[1:], plan[-1:]])
+        else:
+            u = np.array([self.scenario.robot.v_min, 0.0])
+        self._lam_x = self._lam_g = None
+        return self._safe_fallback(state, u)
 
     def _best_of(self, k, state, guesses, x, stats, iters: int, hysteresis: float = 0.0):
         """Solve step ``k`` from each of ``guesses`` and keep the cheapest successful plan: one
@@ -525,6 +549,7 @@ class CECController:
         ``stopped_in_margin`` counts the steps whose applied speed is below
         :data:`STOPPED_SPEED` while the robot's clearance to an obstacle is below the first-step
         margin ``m_1`` (``margin`` for a constant margin): parked where noise can push it in.
+        The per-step iterations are the list :attr:`iterations`.
         """
         it = [i for i in self.iterations if i >= 0]
         return {
