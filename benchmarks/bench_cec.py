@@ -56,33 +56,6 @@ TRACKING_COLUMNS = [
 ]
 
 
-class _Counted:
-    """A CEC controller that also records how many NLP solves each step took."""
-
-    def __init__(self, ctrl):
-        self.ctrl, self.name, self.solves = ctrl, ctrl.name, []
-        self._n = 0
-        solve = ctrl.solve
-
-        def counted(*args, **kw):
-            self._n += 1
-            return solve(*args, **kw)
-
-        ctrl.solve = counted
-
-    def reset(self):
-        self.ctrl.reset()
-
-    def control(self, k, state):
-        self._n = 0
-        out = self.ctrl.control(k, state)
-        self.solves.append(self._n)
-        return out
-
-    def episode_stats(self):
-        return self.ctrl.episode_stats()
-
-
 class _Timed:
     """One timing configuration: its controller and the steps measured so far."""
 
@@ -93,20 +66,20 @@ class _Timed:
         self.label, self.settings, self.seeds = label, settings, list(seeds)
         self.ctrl = CECController(scenario, settings)
         simulate(scenario, self.ctrl, seed=10_000, steps=5)  # warm-up: first calls load the solver
-        self.counted = _Counted(self.ctrl)
-        self.ms, self.fails, self.rescues, self.iters = [], 0, 0, []
+        self.ms, self.fails, self.rescues, self.iters, self.solves = [], 0, 0, [], []
 
     def run(self, scenario, seed: int) -> None:
         from gpijax.simulation import simulate
 
-        ep = simulate(scenario, self.counted, seed=seed)
+        ep = simulate(scenario, self.ctrl, seed=seed)
+        self.solves += self.ctrl.solves  # NLP solves of each step
         self.ms.append(ep.step_ms)
         self.fails += ep.scores["solver_failures"]
         self.rescues += ep.scores.get("solver_rescues", 0)
         self.iters.append(ep.scores["solver_iter_mean"])
 
     def row(self) -> dict:
-        ms, n = np.concatenate(self.ms), np.array(self.counted.solves)
+        ms, n = np.concatenate(self.ms), np.array(self.solves)
         st = self.settings
         return {
             "config": self.label,

@@ -111,8 +111,11 @@ class CECController:
         self.escapes = 0
         self.stopped_in_margin = 0
         self.overrides = 0
-        #: per step of this episode: the solver iterations (-1: none reported)
+        #: per step of this episode: the solver iterations (-1: none reported) ...
         self.iterations: list[int] = []
+        #: ... and the NLP solves (the warm-started one, detours, escapes, rescues)
+        self.solves: list[int] = []
+        self._step_solves = 0
         self._x = None
         self._lam_x = None
         self._lam_g = None
@@ -373,6 +376,7 @@ class CECController:
         ``x0``: an initial guess (then no multipliers are passed); default: the warm start.
         ``rescue``: solve with the rescue solver (IPOPT on the same NLP, built on first use).
         """
+        self._step_solves += 1
         key = (k, tuple(np.asarray(state, dtype=float)))
         if self._step_key != key:  # the detour solves of a step share its parameters and bounds
             e0 = tracking_error(np.asarray(state, dtype=float), self.ref[k % self.T])
@@ -415,12 +419,14 @@ class CECController:
         """The control of step ``k`` at ``state``: the first of the best plan of the step's
         solves (warm start, detours, escapes, rescue), or the fallback when they all failed;
         clipped to the limits and checked by the last-resort :attr:`check`."""
+        self._step_solves = 0
         x, stats = self.solve(k, state)
         iters = _add_iterations(-1, stats)
         x, stats, iters = self._detours(k, state, x, stats, iters)
         x, stats, iters = self._escape(k, state, x, stats, iters)
         x, stats, iters = self._rescue_step(k, state, x, stats, iters)
         self.iterations.append(iters)
+        self.solves.append(self._step_solves)
         u = self._adopt(state, x, stats)
         rb = self.scenario.robot
         v = min(max(float(u[0]), rb.v_min), rb.v_max)
@@ -549,7 +555,8 @@ class CECController:
         ``stopped_in_margin`` counts the steps whose applied speed is below
         :data:`STOPPED_SPEED` while the robot's clearance to an obstacle is below the first-step
         margin ``m_1`` (``margin`` for a constant margin): parked where noise can push it in.
-        The per-step iterations are the list :attr:`iterations`.
+        The per-step figures are the lists :attr:`iterations` and :attr:`solves` (NLP solves of
+        each step: 1 for the warm-started solve alone, more with detours, escapes, rescues).
         """
         it = [i for i in self.iterations if i >= 0]
         return {

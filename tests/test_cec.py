@@ -193,20 +193,30 @@ def test_start_next_to_the_wall_facing_out_stays_inside(scenario):
     assert ep.scores["collision_steps"] == 0
 
 
-def test_stopped_in_margin_counts_a_hand_made_case(scenario, monkeypatch):
+class _ScriptedSolves(CECController):
+    """A test double: a CEC whose NLP solves are ``script(ctrl, k, state, x0, rescue)`` (hand-made
+    plans, failures; :meth:`CECController.solve` for the real one)."""
+
+    def __init__(self, scenario, settings, script):
+        super().__init__(scenario, settings)
+        self.script = script
+
+    def solve(self, k, state, x0=None, rescue=False):
+        return self.script(self, k, state, x0, rescue)
+
+
+def test_stopped_in_margin_counts_a_hand_made_case(scenario):
     """Applied v < STOPPED_SPEED with clearance < m_1 counts; moving or far away does not."""
-    ctrl = CECController(scenario, CECSettings())
-    lay = ctrl.layout
     speed = {"v": 0.0}
 
-    def fake_solve(k, state, x0=None, rescue=False):
+    def plan(ctrl, k, state, x0, rescue):
+        lay = ctrl.layout
         u = np.zeros((lay.N, 2))
         u[0, 0] = speed["v"]
-        x = lay.pack(u)
         sol = {"lam_x": np.zeros(lay.n_x), "lam_g": np.zeros(len(ctrl.bounds["lbg"]))}
-        return x, {"sol": sol, "success": True, "iter_count": 1}
+        return lay.pack(u), {"sol": sol, "success": True, "iter_count": 1}
 
-    monkeypatch.setattr(ctrl, "solve", fake_solve)
+    ctrl = _ScriptedSolves(scenario, CECSettings(), plan)
     cx, cy, r = scenario.world.obstacles[1]
     inside = np.array([cx, cy - r - 0.1, 0.0])  # 0.1 m from the edge, m_1 = 0.2 m
     outside = np.array([cx, cy - r - 1.0, 0.0])
@@ -223,17 +233,16 @@ def test_stopped_in_margin_counts_a_hand_made_case(scenario, monkeypatch):
     assert ctrl.episode_stats()["stopped_in_margin"] == 0
 
 
-def test_failed_solve_does_not_replay_a_plan_into_a_disc(scenario, monkeypatch):
+def test_failed_solve_does_not_replay_a_plan_into_a_disc(scenario):
     """The fallback (the old plan's next control) gets v_min if it would drive towards a disc."""
-    ctrl = CECController(scenario, CECSettings())
+
+    def failing(ctrl, k, state, x0, rescue):
+        return np.zeros(ctrl.layout.n_x), {"success": False}
+
+    ctrl = _ScriptedSolves(scenario, CECSettings(), failing)
     cx, cy, r = scenario.world.obstacles[1]
     state = np.array([cx, cy - r - 0.1, np.pi / 2])  # inside the margin, facing the disc
     ctrl._x = ctrl.layout.pack(np.tile([1.0, 0.3], (ctrl.settings.horizon, 1)))  # full speed
-    monkeypatch.setattr(
-        ctrl,
-        "solve",
-        lambda k, s, x0=None, rescue=False: (np.zeros(ctrl.layout.n_x), {"success": False}),
-    )
     v, w = ctrl.control(0, state)
     assert v == scenario.robot.v_min and w == pytest.approx(0.3)
     assert ctrl.failures == 1
@@ -321,19 +330,13 @@ def test_disc_centred_on_a_straight_reference_is_passed():
 
 
 def _detour_steps(s, settings, n_steps: int) -> list[int]:
-    """The steps of a noise-free run at which the controller solved detour guesses."""
+    """The steps of a noise-free run at which the controller solved detour guesses (the steps of
+    more than one solve: no escapes or rescues in these runs)."""
     ctrl = CECController(s, settings)
-    steps, solve = [], ctrl.solve
-
-    def counted(k, state, x0=None, rescue=False):
-        if x0 is not None and not rescue and (not steps or steps[-1] != k):
-            steps.append(k)
-        return solve(k, state, x0=x0, rescue=rescue)
-
-    ctrl.solve = counted
     ep = simulate(s, ctrl, noise=False, steps=n_steps)
     assert ep.scores["collision_steps"] == 0
-    return steps
+    assert ctrl.escapes == ctrl.rescues == 0 and len(ctrl.solves) == n_steps
+    return [k for k, n in enumerate(ctrl.solves) if n > 1]
 
 
 def test_detour_period_spaces_the_detour_solves():
@@ -470,25 +473,23 @@ def test_layout_and_solver_combinations_are_checked():
         CECController(Scenario(), CECSettings(shooting="single", layout="blocks", solver="ipopt"))
 
 
-def test_rescue_solves_with_ipopt_from_the_stopping_plan(scenario, monkeypatch):
+def test_rescue_solves_with_ipopt_from_the_stopping_plan(scenario):
     """When every solve of a step fails, IPOPT solves from the feasible stopping plan; the step
     counts a rescue, not a failure, and applies the rescued plan."""
-    ctrl = CECController(scenario, CECSettings(solver="fatrop", detour=False))
-    real = ctrl.solve
     calls = []
 
-    def failing_first(k, state, x0=None, rescue=False):
+    def failing_first(ctrl, k, state, x0, rescue):
         calls.append(rescue)
-        x, st = real(k, state, x0, rescue)
+        x, st = CECController.solve(ctrl, k, state, x0, rescue)
         if not rescue:
             st = {**st, "success": False}
         return x, st
 
-    monkeypatch.setattr(ctrl, "solve", failing_first)
+    ctrl = _ScriptedSolves(scenario, CECSettings(solver="fatrop", detour=False), failing_first)
     state = np.array(scenario.episode.start)
     v, w = ctrl.control(0, state)
     assert calls == [False, True]  # one rescue solve: it succeeded
-    assert ctrl.rescues == 1 and ctrl.failures == 0
+    assert ctrl.solves == [2] and ctrl.rescues == 1 and ctrl.failures == 0
     assert ctrl.episode_stats()["solver_rescues"] == 1
     x_ipopt, _ = CECController(scenario, CECSettings(solver="ipopt", detour=False)).solve(0, state)
     u_ipopt = ctrl.layout.split(x_ipopt)[0][0]
