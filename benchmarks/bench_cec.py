@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.common import section_main, table, tracking_fields
+from benchmarks.common import section_main, seed_row, table, tracking_fields
 
 SECTIONS = ("timing", "tracking", "budget", "shapes")
 #: Margins (m) of the deterministic floors in the noise budget.
@@ -180,8 +180,7 @@ def bench_tracking(quick: bool) -> dict:
             **tracking_fields(r),
             "floor": floor,
             "ratio": r["summary"]["tracking_error"]["mean"] / floor,
-            "solver_failures": r["summary"]["solver_failures"]["mean"],
-            "solver_rescues": r["summary"]["solver_rescues"]["mean"],
+            **seed_row(r, ["solver_failures", "solver_rescues"]),
         }
         if ctrl.terminal_fit is not None:
             row["terminal_fit_rms"] = ctrl.terminal_fit.rms

@@ -14,7 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import gpijax_cmd, run_child, section_main, table, timeit, tracking_fields
+from benchmarks.common import (
+    gpijax_cmd,
+    run_child,
+    section_main,
+    seed_row,
+    table,
+    timeit,
+    tracking_fields,
+)
 
 SECTIONS = ("solve", "sweep", "scaling", "devices", "cache", "tracking")
 
@@ -177,15 +185,10 @@ def bench_scaling(quick: bool) -> dict:
             if r["returncode"] == 0:
                 settings = SolverSettings.from_strings(res=res, controls=ctl)
                 tab = load_policy(Path(cache) / cache_path(s, settings).name, scenario=s)
-                sm = run_seeds(s, LookupController(tab, "lookahead"), seeds)
-                row.update(
-                    tracking_error=sm["summary"]["tracking_error"]["mean"],
-                    tracking_ci95=sm["summary"]["tracking_error"]["ci95"],
-                    collision_steps=sm["summary"]["collision_steps"]["mean"],
-                    max_collision_steps=max(x["collision_steps"] for x in sm["runs"]),
-                    seeds=len(seeds),
-                    lookup="lookahead",
-                )
+                result = run_seeds(s, LookupController(tab, "lookahead"), seeds)
+                columns = ["tracking_error", "tracking_ci95", "collision_steps"]
+                row |= seed_row(result, [*columns, "max_collision_steps", "seeds"])
+                row["lookup"] = "lookahead"
             rows.append(row)
             print(table([row], list(row)))
     print(

@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import RESULTS, machine, section_main, table
+from benchmarks.common import RESULTS, machine, section_main, seed_row, table
 
 SECTIONS = ("choose_gpi", "choose_cec", "report", "stress")
 FLOOR_MARGIN = 0.1  # the GPI solve's obstacle margin: plans may pass obstacles at 0.1 m
@@ -89,33 +89,32 @@ def _floor(scenario) -> float:
     return float(floor_cached(scenario, FLOOR_MARGIN)["tracking_error"])
 
 
+#: Controller statistics a suite row carries when the controller reports them.
+CONTROLLER_STATS = ("clamped_steps", "stopped_in_margin", "solver_failures", "safety_overrides")
+
+
 def _row(name: str, controller: str, result: dict, floor: float) -> dict:
-    runs = result["runs"]
-
-    def mean(key):
-        vals = [r[key] for r in runs if key in r]
-        return float(np.mean(vals)) if vals else None
-
-    sm = result["summary"]["tracking_error"]
+    """A suite row: tracking against the scenario's ``floor``, worst cases over the seeds, means
+    of the controller's statistics (:func:`benchmarks.common.seed_row`)."""
     row = {
         "scenario": name,
         "controller": controller,
-        "seeds": len(runs),
-        "tracking_error": sm["mean"],
-        "tracking_ci95": sm["ci95"],
+        **seed_row(result, ["seeds", "tracking_error", "tracking_ci95"]),
         "floor": floor,
-        "ratio": sm["mean"] / floor,
-        "collision_steps": mean("collision_steps"),
-        "max_collision_steps": max(r["collision_steps"] for r in runs),
-        "seeds_colliding": sum(r["collision_steps"] > 0 for r in runs),
-        "max_outside_steps": max(r["outside_steps"] for r in runs),
-        "min_clearance": min(r["min_clearance"] for r in runs),
-        "step_ms_median": float(np.median([r["step_ms_mean"] for r in runs])),
+        "ratio": result["summary"]["tracking_error"]["mean"] / floor,
     }
-    for key in ("clamped_steps", "stopped_in_margin", "solver_failures", "safety_overrides"):
-        if any(key in r for r in runs):
-            row[key] = mean(key)
-    return row
+    row |= seed_row(
+        result,
+        [
+            "collision_steps",
+            "max_collision_steps",
+            "seeds_colliding",
+            "max_outside_steps",
+            "min_clearance",
+            "step_ms_median",
+        ],
+    )
+    return row | seed_row(result, [k for k in CONTROLLER_STATS if k in result["summary"]])
 
 
 def _run_suite(section: str, quick: bool, gpi: dict, cec: dict, baseline: bool) -> list[dict]:

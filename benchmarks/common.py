@@ -139,19 +139,56 @@ def section_main(prefix: str, sections: tuple[str, ...], funcs: dict, doc: str, 
     return 0
 
 
-def tracking_fields(result: dict) -> dict:
-    """The tracking columns every benchmark reports, from a :func:`gpijax.simulation.run_seeds` result."""
+#: Figures of a row over the seeds of a :func:`gpijax.simulation.run_seeds` result other than a
+#: score's mean: ``name -> f(summary, runs)`` (worst cases, medians of per-seed step times).
+SEED_FIGURES = {
+    "seeds": lambda sm, runs: len(runs),
+    "tracking_ci95": lambda sm, runs: sm["tracking_error"]["ci95"],
+    "max_collision_steps": lambda sm, runs: max(r["collision_steps"] for r in runs),
+    "seeds_colliding": lambda sm, runs: sum(r["collision_steps"] > 0 for r in runs),
+    "max_outside_steps": lambda sm, runs: max(r["outside_steps"] for r in runs),
+    "min_clearance": lambda sm, runs: min(r["min_clearance"] for r in runs),
+    "step_ms_median": lambda sm, runs: float(statistics.median(r["step_ms_mean"] for r in runs)),
+    "step_ms_p95": lambda sm, runs: float(statistics.median(r["step_ms_p95"] for r in runs)),
+}
+#: The tracking columns every benchmark reports (:func:`tracking_fields`).
+TRACKING_FIELDS = (
+    "seeds",
+    "tracking_error",
+    "tracking_ci95",
+    "position_error",
+    "heading_error",
+    "starter_error",
+    "collision_steps",
+    "max_collision_steps",
+    "min_clearance",
+    "step_ms_median",
+    "step_ms_p95",
+)
+
+
+def seed_row(result: dict, columns) -> dict:
+    """One row of a :func:`gpijax.simulation.run_seeds` result, the per-seed scores reduced.
+
+    Args:
+        result: ``{"runs": [...], "summary": {...}}`` of ``run_seeds``.
+        columns: names, in order: one of :data:`SEED_FIGURES` (``min_clearance`` is the smallest
+            over the seeds, ``step_ms_median`` the median of the seeds' mean step times, ...), else
+            a score or controller statistic of the summary, whose mean over the seeds is taken.
+
+    Returns:
+        ``{column: value}`` in the order of ``columns``.
+    """
     sm, runs = result["summary"], result["runs"]
-    return {
-        "seeds": len(runs),
-        "tracking_error": sm["tracking_error"]["mean"],
-        "tracking_ci95": sm["tracking_error"]["ci95"],
-        "position_error": sm["position_error"]["mean"],
-        "heading_error": sm["heading_error"]["mean"],
-        "starter_error": sm["starter_error"]["mean"],
-        "collision_steps": sm["collision_steps"]["mean"],
-        "max_collision_steps": max(x["collision_steps"] for x in runs),
-        "min_clearance": min(x["min_clearance"] for x in runs),
-        "step_ms_median": statistics.median(x["step_ms_mean"] for x in runs),
-        "step_ms_p95": statistics.median(x["step_ms_p95"] for x in runs),
-    }
+    return {c: SEED_FIGURES[c](sm, runs) if c in SEED_FIGURES else sm[c]["mean"] for c in columns}
+
+
+def score_means(result: dict) -> dict:
+    """Every score and controller statistic of a ``run_seeds`` result: its mean over the seeds
+    (``min_clearance`` too: the mean of the seeds' smallest clearances, unlike :func:`seed_row`)."""
+    return {k: v["mean"] for k, v in result["summary"].items()}
+
+
+def tracking_fields(result: dict) -> dict:
+    """The tracking columns every benchmark reports (:data:`TRACKING_FIELDS`, :func:`seed_row`)."""
+    return seed_row(result, TRACKING_FIELDS)

@@ -13,7 +13,7 @@ import argparse
 import time
 
 from benchmarks import bench_cec, bench_gpi, bench_suite, bench_tools
-from benchmarks.common import table, write_result
+from benchmarks.common import score_means, seed_row, table, write_result
 
 
 def bench_baseline(quick: bool) -> dict:
@@ -23,12 +23,7 @@ def bench_baseline(quick: bool) -> dict:
 
     s = Scenario()
     r = run_seeds(s, SimpleController(s), range(5 if quick else 20))
-    sm = r["summary"]
-    row = {k: sm[k]["mean"] for k in sm} | {
-        "tracking_ci95": sm["tracking_error"]["ci95"],
-        "seeds": len(r["runs"]),
-        "max_collision_steps": max(x["collision_steps"] for x in r["runs"]),
-    }
+    row = score_means(r) | seed_row(r, ["tracking_ci95", "seeds", "max_collision_steps"])
     print(
         table(
             [row],
