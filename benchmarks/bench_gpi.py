@@ -25,6 +25,30 @@ from benchmarks.common import (
 )
 
 SECTIONS = ("solve", "sweep", "scaling", "devices", "cache", "tracking")
+#: Columns of the cold-solve row (printed here and in RESULTS.md).
+SOLVE_COLUMNS = [
+    "res",
+    "wall_s_median",
+    "wall_s_min",
+    "wall_s_max",
+    "peak_rss_gib",
+    "runs",
+    "target_wall_s",
+    "target_rss_gib",
+]
+#: Columns of the sweep row (printed here and in RESULTS.md).
+SWEEP_COLUMNS = [
+    "res",
+    "backend",
+    "devices",
+    "improve_s",
+    "jax_Mpairs_per_s",
+    "eval_sweep_s",
+    "eval_Mstates_per_s",
+    "numpy_Mpairs_per_s",
+    "jax_over_numpy",
+    "max_rel_diff_jax_numpy",
+]
 
 
 def bench_solve(quick: bool) -> dict:
@@ -49,7 +73,7 @@ def bench_solve(quick: bool) -> dict:
         "target_wall_s": 15,
         "target_rss_gib": 1,
     }
-    print(table([row], list(row)))
+    print(table([row], SOLVE_COLUMNS))
     return {"solve": row}
 
 
@@ -125,22 +149,7 @@ def bench_sweep(quick: bool) -> dict:
         "max_rel_diff_jax_numpy": agree,
         "K": mdp.K,
     }
-    print(
-        table(
-            [row],
-            [
-                "res",
-                "devices",
-                "improve_s",
-                "jax_Mpairs_per_s",
-                "eval_sweep_s",
-                "eval_Mstates_per_s",
-                "numpy_Mpairs_per_s",
-                "jax_over_numpy",
-                "max_rel_diff_jax_numpy",
-            ],
-        )
-    )
+    print(table([row], SWEEP_COLUMNS))
     return {"sweep": row}
 
 

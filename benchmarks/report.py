@@ -10,6 +10,8 @@ from benchmarks.bench_tools import FLOOR_COLUMNS
 from benchmarks.common import RESULTS, table
 
 REPORT = Path(__file__).resolve().parent / "RESULTS.md"
+#: A report section: ``(title, Markdown body)``.
+Section = tuple[str, str]
 
 
 def _load(name: str) -> tuple[dict | None, bool]:
@@ -116,34 +118,38 @@ STRESS_COLUMNS = [
 SUITE_RESULTS = ("suite_report", "suite_choose_gpi", "suite_choose_cec", "suite_stress")
 
 
-def _suite_sections() -> list[tuple[str, str]]:
-    """The scenario suite: defaults on the reporting seeds, alternatives on the choosing seeds."""
+def _suite_report_section() -> list[Section]:
+    """The suite's defaults on the reporting seeds, per scenario and over the suite."""
+    from benchmarks.bench_suite import COLUMNS
+
+    report, quick = _load("suite_report")
+    if not report:
+        return []
+    seeds = report["seeds"]
+    body = (
+        f"Seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} per scenario), package defaults. `floor`: the best"
+        " noise-free whole-episode plan with perfect foresight and a 0.1 m obstacle margin"
+        " (`python -m benchmarks.floor`); `ratio` = tracking_error / floor. `max_outside_steps`:"
+        " most steps any seed spent outside the workspace."
+        + (f" {report['merged']}." if report.get("merged") else "")
+        + "\n\n"
+        + table(
+            report["rows"],
+            COLUMNS + ["clamped_steps", "stopped_in_margin", "safety_overrides", "step_ms_median"],
+        )
+        + "\n\nOver the suite:\n\n"
+        + table(report["summary"], list(report["summary"][0]))
+    )
+    return [("Scenario suite: every controller against its scenario's floor" + _tag(quick), body)]
+
+
+def _suite_choose_sections() -> list[Section]:
+    """The alternatives behind the GPI and the CEC defaults, on the choosing seeds."""
     from benchmarks.bench_suite import COLUMNS
 
     out = []
-    report, qr = _load("suite_report")
-    if report:
-        seeds = report["seeds"]
-        body = (
-            f"Seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} per scenario), package defaults. `floor`: the best"
-            " noise-free whole-episode plan with perfect foresight and a 0.1 m obstacle margin"
-            " (`python -m benchmarks.floor`); `ratio` = tracking_error / floor. `max_outside_steps`:"
-            " most steps any seed spent outside the workspace."
-            + (f" {report['merged']}." if report.get("merged") else "")
-            + "\n\n"
-            + table(
-                report["rows"],
-                COLUMNS
-                + ["clamped_steps", "stopped_in_margin", "safety_overrides", "step_ms_median"],
-            )
-            + "\n\nOver the suite:\n\n"
-            + table(report["summary"], list(report["summary"][0]))
-        )
-        out.append(
-            ("Scenario suite: every controller against its scenario's floor" + _tag(qr), body)
-        )
     for which in ("gpi", "cec"):
-        choose, qch = _load(f"suite_choose_{which}")
+        choose, quick = _load(f"suite_choose_{which}")
         if not choose:
             continue
         seeds = choose["seeds"]
@@ -153,272 +159,303 @@ def _suite_sections() -> list[tuple[str, str]]:
             + table(choose["summary"], list(choose["summary"][0]))
             + "\n\nPer scenario:\n\n"
             + table(
-                choose["rows"],
-                COLUMNS + ["clamped_steps", "stopped_in_margin", "safety_overrides"],
+                choose["rows"], COLUMNS + ["clamped_steps", "stopped_in_margin", "safety_overrides"]
             )
         )
-        title = f"Choosing the {which.upper()} defaults on the suite" + _tag(qch)
-        out.append((title, body))
-    stress, qs = _load("suite_stress")
-    if stress:
-        first, last = stress["seeds"]
-        body = (
-            f"Seeds {first}..{last} ({last - first + 1} per scenario and controller), package"
-            " defaults (`python -m benchmarks.bench_suite --only stress`). Clearances in metres to"
-            " the free space's edge; `q001_clearance`: the 0.1 % quantile of each run's smallest"
-            " clearance (discs and walls)."
-            + (f" Sources: {'; '.join(stress['sources'])}." if stress.get("sources") else "")
-            + (f" Not run: {', '.join(stress['not_run'])}." if stress.get("not_run") else "")
-            + "\n\n"
-            + table(stress["rows"], STRESS_COLUMNS)
-        )
-        out.append(("Stress: many seeds of every suite scenario" + _tag(qs), body))
+        out.append((f"Choosing the {which.upper()} defaults on the suite" + _tag(quick), body))
     return out
 
 
-def write_report() -> Path:
-    out = ["# Benchmark results", ""]
-    first = None
-    sections = []
+def _stress_section() -> list[Section]:
+    """Both controllers' defaults on many seeds of every suite scenario."""
+    stress, quick = _load("suite_stress")
+    if not stress:
+        return []
+    first, last = stress["seeds"]
+    body = (
+        f"Seeds {first}..{last} ({last - first + 1} per scenario and controller), package"
+        " defaults (`python -m benchmarks.bench_suite --only stress`). Clearances in metres to"
+        " the free space's edge; `q001_clearance`: the 0.1 % quantile of each run's smallest"
+        " clearance (discs and walls)."
+        + (f" Sources: {'; '.join(stress['sources'])}." if stress.get("sources") else "")
+        + (f" Not run: {', '.join(stress['not_run'])}." if stress.get("not_run") else "")
+        + "\n\n"
+        + table(stress["rows"], STRESS_COLUMNS)
+    )
+    return [("Stress: many seeds of every suite scenario" + _tag(quick), body)]
 
+
+def _suite_sections() -> list[Section]:
+    """The scenario suite: defaults on the reporting seeds, alternatives on the choosing seeds."""
+    return _suite_report_section() + _suite_choose_sections() + _stress_section()
+
+
+#: Results whose machine heads the report: the first of these that was run.
+HEADER_SOURCES = ("gpi_solve", "gpi_sweep", "baseline", "gpi_tracking", "cec_tracking")
+#: Columns of the side-by-side table (:func:`_controller_row`).
+CONTROLLER_COLUMNS = [
+    "controller",
+    "tracking_error",
+    "position_error",
+    "heading_error",
+    "starter_error",
+    "collision_steps",
+    "max_collisions",
+    "min_clearance",
+    "step_ms",
+    "offline",
+]
+#: Columns of the resolution trade-off table.
+SCALING_COLUMNS = [
+    "res",
+    "controls",
+    "status",
+    "wall_s",
+    "peak_rss_gib",
+    "lookup",
+    "tracking_error",
+    "tracking_ci95",
+    "collision_steps",
+    "max_collision_steps",
+    "message",
+]
+
+
+def _section(name: str, title, body) -> list[Section]:
+    """``[(title, body)]`` of result ``name`` (the quick run's tagged as such), ``[]`` when it
+    was not run; ``title`` is a string or, like ``body``, a function of the result."""
+    doc, quick = _load(name)
+    if not doc:
+        return []
+    return [((title(doc) if callable(title) else title) + _tag(quick), body(doc))]
+
+
+def _header() -> list[str]:
+    """The machine and the conventions of the figures (``[]`` without results)."""
+    docs = (_load(name)[0] for name in HEADER_SOURCES)
+    first = next((doc["machine"] for doc in docs if doc), None)
+    if not first:
+        return []
+    return [
+        f"Machine: {first.get('cpu')}, {first.get('cores')} cores; JAX {first.get('jax')} "
+        f"({first.get('jax_backend')}, {first.get('jax_device')}), CasADi {first.get('casadi')}, "
+        f"NumPy {first.get('numpy')}; run {first.get('date')}.",
+        "",
+        "Timings are medians of several runs after a warm-up (spread in the JSON files); tracking figures are"
+        " means over seeds 0..19 (GPI, baseline) or 100..199 (CEC; quick runs: 100..104) with 95 % confidence half-widths, as each table says. Every controller meets the same noise for the"
+        " same seed.",
+        "",
+    ]
+
+
+def _controllers_section() -> list[Section]:
+    """The baseline and every GPI tracking row side by side."""
     base, q = _load("baseline")
-    solve, qs = _load("gpi_solve")
-    sweep, qw = _load("gpi_sweep")
-    cache, qc = _load("gpi_cache")
-    scaling, qsc = _load("gpi_scaling")
     gtrack, qgt = _load("gpi_tracking")
-    ctime, qct = _load("cec_timing")
-    ctrack, qctr = _load("cec_tracking")
-    budget, qb = _load("cec_budget")
-    floor, qf = _load("tools_floor")
-    tools, qt = _load("tools_mdptools")
-    lat, ql = _load("tools_latency")
-    for doc in (solve, sweep, base, gtrack, ctrack):
-        if doc and first is None:
-            first = doc["machine"]
-    if first:
-        out += [
-            f"Machine: {first.get('cpu')}, {first.get('cores')} cores; JAX {first.get('jax')} "
-            f"({first.get('jax_backend')}, {first.get('jax_device')}), CasADi {first.get('casadi')}, "
-            f"NumPy {first.get('numpy')}; run {first.get('date')}.",
-            "",
-            "Timings are medians of several runs after a warm-up (spread in the JSON files); tracking figures are"
-            " means over seeds 0..19 (GPI, baseline) or 100..199 (CEC; quick runs: 100..104) with 95 % confidence half-widths, as each table says. Every controller meets the same noise for the"
-            " same seed.",
-            "",
-        ]
-
-    # controllers side by side
+    _, qctr = _load("cec_tracking")
     rows = []
     if base:
         b = base["baseline"]
         rows.append(_controller_row("baseline P", b, b["step_ms_mean"], "-"))
-    if gtrack:
-        for r in gtrack["tracking"]:
-            name = (
-                f"GPI {r['res']} {r['transition']} {r['preset']} margin={r.get('obstacle_margin')}"
-                f" E={r.get('extent')} ({r['lookup']})"
-            )
-            rows.append(_controller_row(name, r, r["step_ms_median"], f"{r['solve_s']:.0f} s"))
-    if rows:
-        sections.append(
-            (
-                "Controllers side by side (reference scenario)" + _tag(qgt or qctr or q),
-                table(
-                    rows,
-                    [
-                        "controller",
-                        "tracking_error",
-                        "position_error",
-                        "heading_error",
-                        "starter_error",
-                        "collision_steps",
-                        "max_collisions",
-                        "min_clearance",
-                        "step_ms",
-                        "offline",
-                    ],
-                ),
-            )
+    for r in gtrack["tracking"] if gtrack else []:
+        name = (
+            f"GPI {r['res']} {r['transition']} {r['preset']} margin={r.get('obstacle_margin')}"
+            f" E={r.get('extent')} ({r['lookup']})"
         )
-    if solve:
-        r = solve["solve"]
-        sections.append(
-            (
-                "GPI cold solve" + _tag(qs),
-                table(
-                    [r],
-                    [
-                        "res",
-                        "wall_s_median",
-                        "wall_s_min",
-                        "wall_s_max",
-                        "peak_rss_gib",
-                        "runs",
-                        "target_wall_s",
-                        "target_rss_gib",
-                    ],
-                ),
-            )
+        rows.append(_controller_row(name, r, r["step_ms_median"], f"{r['solve_s']:.0f} s"))
+    if not rows:
+        return []
+    title = "Controllers side by side (reference scenario)" + _tag(qgt or qctr or q)
+    return [(title, table(rows, CONTROLLER_COLUMNS))]
+
+
+def _solve_section() -> list[Section]:
+    from benchmarks.bench_gpi import SOLVE_COLUMNS
+
+    return _section("gpi_solve", "GPI cold solve", lambda d: table([d["solve"]], SOLVE_COLUMNS))
+
+
+def _sweep_section() -> list[Section]:
+    from benchmarks.bench_gpi import SWEEP_COLUMNS
+
+    title = "One sweep: JAX vs plain NumPy (same discretization)"
+    return _section("gpi_sweep", title, lambda d: table([d["sweep"]], SWEEP_COLUMNS))
+
+
+def _floor_body(doc: dict) -> str:
+    r = doc["floor"]
+    return (
+        table([r], FLOOR_COLUMNS)
+        + "\n\n`numba_f32`: the fastest float32 loop we wrote (`benchmarks/numba_fast.py`);"
+        " `numba_f64`: a straightforward float64 loop; `numpy`: the vectorized NumPy sweep"
+        " extrapolated from 2 slices; `arithmetic_at_peak`: the sweep's "
+        f"{r.get('multiply_adds', 0) / 1e9:.2f} G multiply-adds at {r.get('peak', '?')}"
+        " peak. mdpax (the general JAX MDP library) is not run here: in an earlier"
+        " measurement on the same MDP it took 142 s a sweep at 21x21x40."
+    )
+
+
+def _floor_section() -> list[Section]:
+    title = "The CPU floor: one improvement sweep five ways, one run"
+    return _section("tools_floor", title, _floor_body)
+
+
+def _devices_section() -> list[Section]:
+    def body(doc):
+        return (
+            "Strong scaling in one process with 4 fake CPU devices on this 2-core machine"
+            " (`--devices` 1, 2, 4): beyond 2 it shows the overhead, not a speed-up."
+            " `device_gib_max`: the most bytes of live device arrays on one device (values,"
+            " policies, kernel data); the halo moves one (NTH, NX, NY) slice per device per"
+            " sweep. `same_policy`: the policy equals the one-device solve.\n\n"
+            + table(doc["devices"], list(doc["devices"][0]))
         )
-    if sweep:
-        r = sweep["sweep"]
-        sections.append(
-            (
-                "One sweep: JAX vs plain NumPy (same discretization)" + _tag(qw),
-                table(
-                    [r],
-                    [
-                        "res",
-                        "backend",
-                        "devices",
-                        "improve_s",
-                        "jax_Mpairs_per_s",
-                        "eval_sweep_s",
-                        "eval_Mstates_per_s",
-                        "numpy_Mpairs_per_s",
-                        "jax_over_numpy",
-                        "max_rel_diff_jax_numpy",
-                    ],
-                ),
-            )
+
+    return _section("gpi_devices", "Devices: one solve over fake CPU devices", body)
+
+
+def _cache_section() -> list[Section]:
+    return _section("gpi_cache", "Cache", lambda d: table([d["cache"]], list(d["cache"])))
+
+
+def _scaling_sections() -> list[Section]:
+    """The resolution table, the Pareto plot (written to ``results/pareto.png``), its note."""
+    scaling, quick = _load("gpi_scaling")
+    if not scaling:
+        return []
+    title = "Resolution trade-off: solve time, memory, tracking" + _tag(quick)
+    out = [(title, table(scaling["scaling"], SCALING_COLUMNS))]
+    ctrack, _ = _load("cec_tracking")
+    cec_rows = ctrack["tracking"] if ctrack else None
+    if _pareto_plot(scaling["scaling"], cec_rows, RESULTS / "pareto.png"):
+        out.append(("Pareto front", "![tracking error against solve time](results/pareto.png)"))
+    if scaling.get("note"):
+        out.append(("Note on the resolution rows", scaling["note"]))
+    return out
+
+
+def _cec_tracking_section() -> list[Section]:
+    def title(doc):
+        seeds = doc.get("seeds", ["?", "?"])
+        return (
+            f"CEC variants on the default scenario (seeds {seeds[0]}..{seeds[-1]}; floor"
+            f" {doc.get('floor', float('nan')):.1f})"
         )
-    if floor:
-        r = floor["floor"]
-        sections.append(
-            (
-                "The CPU floor: one improvement sweep five ways, one run" + _tag(qf),
-                table([r], FLOOR_COLUMNS)
-                + "\n\n`numba_f32`: the fastest float32 loop we wrote (`benchmarks/numba_fast.py`);"
-                " `numba_f64`: a straightforward float64 loop; `numpy`: the vectorized NumPy sweep"
-                " extrapolated from 2 slices; `arithmetic_at_peak`: the sweep's "
-                f"{r.get('multiply_adds', 0) / 1e9:.2f} G multiply-adds at {r.get('peak', '?')}"
-                " peak. mdpax (the general JAX MDP library) is not run here: in an earlier"
-                " measurement on the same MDP it took 142 s a sweep at 21x21x40.",
-            )
+
+    def body(doc):
+        return (
+            table(doc["tracking"], TRACKING_COLUMNS)
+            + "\n\n`terminal_fit_rms`, `terminal_fit_max_rel`: how well the hybrid's smooth basis fits"
+            " the obstacle-free GPI value (weighted RMS; largest error within 0.5 m of the"
+            " reference over the value's range there). Step times of this table were taken"
+            " beside other work; the next section measures alone. The hybrid rows against the"
+            " plain horizons are the issue's comparison (hybrid N = 5 against plain N = 20); the"
+            " README's CEC section says what was tried on the terminal value (fit accuracy,"
+            " basis, suite runs) and why it does not plan like a long horizon."
         )
-    devices, qd = _load("gpi_devices")
-    if devices:
-        sections.append(
-            (
-                "Devices: one solve over fake CPU devices" + _tag(qd),
-                "Strong scaling in one process with 4 fake CPU devices on this 2-core machine"
-                " (`--devices` 1, 2, 4): beyond 2 it shows the overhead, not a speed-up."
-                " `device_gib_max`: the most bytes of live device arrays on one device (values,"
-                " policies, kernel data); the halo moves one (NTH, NX, NY) slice per device per"
-                " sweep. `same_policy`: the policy equals the one-device solve.\n\n"
-                + table(devices["devices"], list(devices["devices"][0])),
-            )
+
+    return _section("cec_tracking", title, body)
+
+
+def _budget_section() -> list[Section]:
+    def title(doc):
+        seeds = doc.get("seeds", ["?", "?"])
+        return f"Noise budget of the default scenario (seeds {seeds[0]}..{seeds[-1]})"
+
+    def body(doc):
+        return (
+            table(doc["budget"], BUDGET_COLUMNS)
+            + "\n\n`floor`: the best noise-free whole-episode plan at that disc margin;"
+            " `floor_one_step_noise`: the same plan's errors each hit by one step of noise,"
+            " Σ_k E‖a_k + w‖ (a controller that cancelled all earlier noise at once); `surcharge`:"
+            " what the default CEC pays beyond that on the obstacle-free twin (a unicycle corrects"
+            " a sideways push only by turning, a step later); `estimate` = floor_one_step_noise +"
+            " surcharge, an estimate (not a bound) of the best tracking with that first-step"
+            " margin; `cec_*`: the default CEC (noise-free: one run); `dp_*`: GPI with the"
+            f" headline norm itself as stage cost ({doc.get('dp_cost')}) at"
+            f" {doc.get('dp_grid')}: a controller that prices the chance of being pushed"
+            " into a disc instead of keeping a margin."
         )
-    if cache:
-        sections.append(("Cache" + _tag(qc), table([cache["cache"]], list(cache["cache"]))))
-    notes = [d["note"] for d in (scaling,) if d and d.get("note")]
-    if scaling:
-        sections.append(
-            (
-                "Resolution trade-off: solve time, memory, tracking" + _tag(qsc),
-                table(
-                    scaling["scaling"],
-                    [
-                        "res",
-                        "controls",
-                        "status",
-                        "wall_s",
-                        "peak_rss_gib",
-                        "lookup",
-                        "tracking_error",
-                        "tracking_ci95",
-                        "collision_steps",
-                        "max_collision_steps",
-                        "message",
-                    ],
-                ),
-            )
+
+    return _section("cec_budget", title, body)
+
+
+def _cec_timing_section() -> list[Section]:
+    def body(doc):
+        return table(doc["timing"], list(doc["timing"][0]))
+
+    return _section("cec_timing", "CEC per-step solve time", body)
+
+
+def _mdptools_body(doc: dict) -> str:
+    n_states, n_pairs = 1_764_000, 1_764_000 * 231
+    csr = {k: (n_pairs * k * (8 + 4) + (n_pairs + 1) * 8) / 2**30 for k in (27, 48)}
+    dense = n_pairs * n_states * 8 / 2**30
+    return table(doc["mdptools"], list(doc["mdptools"][0])) + (
+        "\n\n`gpijax_s` includes JIT compilation, which dominates on grids this small. At 21x21x40"
+        f" (407 M state-control pairs) their transition matrix would need {csr[27]:.0f} GiB as sparse CSR"
+        f" with the gaussian model's K = 27 pairs per row ({csr[48]:.0f} GiB with interp's K = 48;"
+        f" dense: {dense:.3g} GiB); gpijax never forms it."
+    )
+
+
+def _mdptools_section() -> list[Section]:
+    title = "Matrix-based MDP tools (QuantEcon DiscreteDP, sparse, policy iteration)"
+    return _section("tools_mdptools", title, _mdptools_body)
+
+
+def _latency_section() -> list[Section]:
+    def body(doc):
+        return (
+            table(doc["latency"], list(doc["latency"][0]))
+            + f"\n\nImport of the lookup controller (no JAX): {doc['import']['lookup_import_s_median']:.3f} s"
         )
-        png = _pareto_plot(
-            scaling["scaling"], ctrack["tracking"] if ctrack else None, RESULTS / "pareto.png"
-        )
-        if png:
-            sections.append(
-                ("Pareto front", "![tracking error against solve time](results/pareto.png)")
-            )
-        for note in notes:
-            sections.append(("Note on the resolution rows", note))
-    if ctrack:
-        seeds = ctrack.get("seeds", ["?", "?"])
-        sections.append(
-            (
-                f"CEC variants on the default scenario (seeds {seeds[0]}..{seeds[-1]}; floor"
-                f" {ctrack.get('floor', float('nan')):.1f})" + _tag(qctr),
-                table(ctrack["tracking"], TRACKING_COLUMNS)
-                + "\n\n`terminal_fit_rms`, `terminal_fit_max_rel`: how well the hybrid's smooth basis fits"
-                " the obstacle-free GPI value (weighted RMS; largest error within 0.5 m of the"
-                " reference over the value's range there). Step times of this table were taken"
-                " beside other work; the next section measures alone. The hybrid rows against the"
-                " plain horizons are the issue's comparison (hybrid N = 5 against plain N = 20); the"
-                " README's CEC section says what was tried on the terminal value (fit accuracy,"
-                " basis, suite runs) and why it does not plan like a long horizon.",
-            )
-        )
-    if budget:
-        seeds = budget.get("seeds", ["?", "?"])
-        sections.append(
-            (
-                f"Noise budget of the default scenario (seeds {seeds[0]}..{seeds[-1]})" + _tag(qb),
-                table(budget["budget"], BUDGET_COLUMNS)
-                + "\n\n`floor`: the best noise-free whole-episode plan at that disc margin;"
-                " `floor_one_step_noise`: the same plan's errors each hit by one step of noise,"
-                " Σ_k E‖a_k + w‖ (a controller that cancelled all earlier noise at once); `surcharge`:"
-                " what the default CEC pays beyond that on the obstacle-free twin (a unicycle corrects"
-                " a sideways push only by turning, a step later); `estimate` = floor_one_step_noise +"
-                " surcharge, an estimate (not a bound) of the best tracking with that first-step"
-                " margin; `cec_*`: the default CEC (noise-free: one run); `dp_*`: GPI with the"
-                f" headline norm itself as stage cost ({budget.get('dp_cost')}) at"
-                f" {budget.get('dp_grid')}: a controller that prices the chance of being pushed"
-                " into a disc instead of keeping a margin.",
-            )
-        )
-    if ctime:
-        sections.append(
-            (
-                "CEC per-step solve time" + _tag(qct),
-                table(ctime["timing"], list(ctime["timing"][0])),
-            )
-        )
-    if tools:
-        n_states, n_pairs = 1_764_000, 1_764_000 * 231
-        csr = {k: (n_pairs * k * (8 + 4) + (n_pairs + 1) * 8) / 2**30 for k in (27, 48)}
-        dense = n_pairs * n_states * 8 / 2**30
-        body = table(tools["mdptools"], list(tools["mdptools"][0])) + (
-            "\n\n`gpijax_s` includes JIT compilation, which dominates on grids this small. At 21x21x40"
-            f" (407 M state-control pairs) their transition matrix would need {csr[27]:.0f} GiB as sparse CSR"
-            f" with the gaussian model's K = 27 pairs per row ({csr[48]:.0f} GiB with interp's K = 48;"
-            f" dense: {dense:.3g} GiB); gpijax never forms it."
-        )
-        title = "Matrix-based MDP tools (QuantEcon DiscreteDP, sparse, policy iteration)" + _tag(qt)
-        sections.append((title, body))
-    if lat:
-        sections.append(
-            (
-                "Controller latency" + _tag(ql),
-                table(lat["latency"], list(lat["latency"][0]))
-                + f"\n\nImport of the lookup controller (no JAX): {lat['import']['lookup_import_s_median']:.3f} s",
-            )
-        )
+
+    return _section("tools_latency", "Controller latency", body)
+
+
+def _suite_part() -> list[Section]:
+    """The scenario suite's sections (:func:`_suite_sections`) and the dates of their runs."""
     suite = _suite_sections()
-    if suite:
-        dates = sorted({d["machine"]["date"][:10] for d in _suite_docs()})
-        note = (
-            "The scenario-suite sections were run on "
-            + ", ".join(dates)
-            + " with this release's defaults. The sections after them keep the date of their own"
-            " run (in the header above): where that run predates the suite, its GPI and CEC rows"
-            " were measured with the 0.1.0 defaults (the `tuned` cost without q_n, the constant"
-            " 0.2 m CEC margin) and have not been re-run since."
-        )
-        suite.append(("Dates of these results", note))
-    sections[:0] = suite
+    if not suite:
+        return []
+    dates = sorted({d["machine"]["date"][:10] for d in _suite_docs()})
+    note = (
+        "The scenario-suite sections were run on "
+        + ", ".join(dates)
+        + " with this release's defaults. The sections after them keep the date of their own"
+        " run (in the header above): where that run predates the suite, its GPI and CEC rows"
+        " were measured with the 0.1.0 defaults (the `tuned` cost without q_n, the constant"
+        " 0.2 m CEC margin) and have not been re-run since."
+    )
+    return [*suite, ("Dates of these results", note)]
+
+
+#: The sections after the suite's, in the report's order.
+SECTIONS = (
+    _controllers_section,
+    _solve_section,
+    _sweep_section,
+    _floor_section,
+    _devices_section,
+    _cache_section,
+    _scaling_sections,
+    _cec_tracking_section,
+    _budget_section,
+    _cec_timing_section,
+    _mdptools_section,
+    _latency_section,
+)
+
+
+def write_report() -> Path:
+    """Rewrite :data:`REPORT` from ``benchmarks/results/*.json``: the machine, then the suite's
+    sections, then :data:`SECTIONS` (each only where its results exist). Returns its path."""
+    from gpijax.fileio import atomic_write_text
+
+    out = ["# Benchmark results", "", *_header()]
+    sections = _suite_part() + [s for make in SECTIONS for s in make()]
     for title, body in sections:
         out += [f"## {title}", "", body, ""]
-    REPORT.write_text("\n".join(out))
+    atomic_write_text(REPORT, "\n".join(out))
     return REPORT
