@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.common import section_main, table, tracking_fields
+from benchmarks.common import section_main, seed_row, table, tracking_fields
 
 SECTIONS = ("timing", "tracking", "budget", "shapes")
 #: Margins (m) of the deterministic floors in the noise budget.
@@ -56,33 +56,6 @@ TRACKING_COLUMNS = [
 ]
 
 
-class _Counted:
-    """A CEC controller that also records how many NLP solves each step took."""
-
-    def __init__(self, ctrl):
-        self.ctrl, self.name, self.solves = ctrl, ctrl.name, []
-        self._n = 0
-        solve = ctrl.solve
-
-        def counted(*args, **kw):
-            self._n += 1
-            return solve(*args, **kw)
-
-        ctrl.solve = counted
-
-    def reset(self):
-        self.ctrl.reset()
-
-    def control(self, k, state):
-        self._n = 0
-        out = self.ctrl.control(k, state)
-        self.solves.append(self._n)
-        return out
-
-    def episode_stats(self):
-        return self.ctrl.episode_stats()
-
-
 class _Timed:
     """One timing configuration: its controller and the steps measured so far."""
 
@@ -93,20 +66,20 @@ class _Timed:
         self.label, self.settings, self.seeds = label, settings, list(seeds)
         self.ctrl = CECController(scenario, settings)
         simulate(scenario, self.ctrl, seed=10_000, steps=5)  # warm-up: first calls load the solver
-        self.counted = _Counted(self.ctrl)
-        self.ms, self.fails, self.rescues, self.iters = [], 0, 0, []
+        self.ms, self.fails, self.rescues, self.iters, self.solves = [], 0, 0, [], []
 
     def run(self, scenario, seed: int) -> None:
         from gpijax.simulation import simulate
 
-        ep = simulate(scenario, self.counted, seed=seed)
+        ep = simulate(scenario, self.ctrl, seed=seed)
+        self.solves += self.ctrl.solves  # NLP solves of each step
         self.ms.append(ep.step_ms)
         self.fails += ep.scores["solver_failures"]
         self.rescues += ep.scores.get("solver_rescues", 0)
         self.iters.append(ep.scores["solver_iter_mean"])
 
     def row(self) -> dict:
-        ms, n = np.concatenate(self.ms), np.array(self.counted.solves)
+        ms, n = np.concatenate(self.ms), np.array(self.solves)
         st = self.settings
         return {
             "config": self.label,
@@ -207,8 +180,7 @@ def bench_tracking(quick: bool) -> dict:
             **tracking_fields(r),
             "floor": floor,
             "ratio": r["summary"]["tracking_error"]["mean"] / floor,
-            "solver_failures": r["summary"]["solver_failures"]["mean"],
-            "solver_rescues": r["summary"]["solver_rescues"]["mean"],
+            **seed_row(r, ["solver_failures", "solver_rescues"]),
         }
         if ctrl.terminal_fit is not None:
             row["terminal_fit_rms"] = ctrl.terminal_fit.rms

@@ -14,9 +14,41 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import gpijax_cmd, run_child, section_main, table, timeit, tracking_fields
+from benchmarks.common import (
+    gpijax_cmd,
+    run_child,
+    section_main,
+    seed_row,
+    table,
+    timeit,
+    tracking_fields,
+)
 
 SECTIONS = ("solve", "sweep", "scaling", "devices", "cache", "tracking")
+#: Columns of the cold-solve row (printed here and in RESULTS.md).
+SOLVE_COLUMNS = [
+    "res",
+    "wall_s_median",
+    "wall_s_min",
+    "wall_s_max",
+    "peak_rss_gib",
+    "runs",
+    "target_wall_s",
+    "target_rss_gib",
+]
+#: Columns of the sweep row (printed here and in RESULTS.md).
+SWEEP_COLUMNS = [
+    "res",
+    "backend",
+    "devices",
+    "improve_s",
+    "jax_Mpairs_per_s",
+    "eval_sweep_s",
+    "eval_Mstates_per_s",
+    "numpy_Mpairs_per_s",
+    "jax_over_numpy",
+    "max_rel_diff_jax_numpy",
+]
 
 
 def bench_solve(quick: bool) -> dict:
@@ -41,7 +73,7 @@ def bench_solve(quick: bool) -> dict:
         "target_wall_s": 15,
         "target_rss_gib": 1,
     }
-    print(table([row], list(row)))
+    print(table([row], SOLVE_COLUMNS))
     return {"solve": row}
 
 
@@ -117,22 +149,7 @@ def bench_sweep(quick: bool) -> dict:
         "max_rel_diff_jax_numpy": agree,
         "K": mdp.K,
     }
-    print(
-        table(
-            [row],
-            [
-                "res",
-                "devices",
-                "improve_s",
-                "jax_Mpairs_per_s",
-                "eval_sweep_s",
-                "eval_Mstates_per_s",
-                "numpy_Mpairs_per_s",
-                "jax_over_numpy",
-                "max_rel_diff_jax_numpy",
-            ],
-        )
-    )
+    print(table([row], SWEEP_COLUMNS))
     return {"sweep": row}
 
 
@@ -177,15 +194,10 @@ def bench_scaling(quick: bool) -> dict:
             if r["returncode"] == 0:
                 settings = SolverSettings.from_strings(res=res, controls=ctl)
                 tab = load_policy(Path(cache) / cache_path(s, settings).name, scenario=s)
-                sm = run_seeds(s, LookupController(tab, "lookahead"), seeds)
-                row.update(
-                    tracking_error=sm["summary"]["tracking_error"]["mean"],
-                    tracking_ci95=sm["summary"]["tracking_error"]["ci95"],
-                    collision_steps=sm["summary"]["collision_steps"]["mean"],
-                    max_collision_steps=max(x["collision_steps"] for x in sm["runs"]),
-                    seeds=len(seeds),
-                    lookup="lookahead",
-                )
+                result = run_seeds(s, LookupController(tab, "lookahead"), seeds)
+                columns = ["tracking_error", "tracking_ci95", "collision_steps"]
+                row |= seed_row(result, [*columns, "max_collision_steps", "seeds"])
+                row["lookup"] = "lookahead"
             rows.append(row)
             print(table([row], list(row)))
     print(
