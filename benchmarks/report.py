@@ -349,8 +349,8 @@ def _cec_tracking_section() -> list[Section]:
             " the obstacle-free GPI value (weighted RMS; largest error within 0.5 m of the"
             " reference over the value's range there). Step times of this table were taken"
             " beside other work; the next section measures alone. The hybrid rows against the"
-            " plain horizons are the issue's comparison (hybrid N = 5 against plain N = 20); the"
-            " README's CEC section says what was tried on the terminal value (fit accuracy,"
+            " plain horizons are the comparison that matters (hybrid N = 5 against plain N = 20); the"
+            " CEC page of the docs (docs/cec.md) says what was tried on the terminal value (fit accuracy,"
             " basis, suite runs) and why it does not plan like a long horizon."
         )
 

@@ -127,7 +127,6 @@ import numpy as np
 
 from gpijax import safety, shapes
 from gpijax.dynamics import error_displacement
-from gpijax.errors import GpijaxError
 from gpijax.scenario import Cost, Scenario
 
 from .codegen import codegen_enabled, compiled_nlpsol
@@ -581,8 +580,6 @@ def build_nlp(scenario: Scenario, settings: CECSettings, value_fn: ca.Function |
     (and, in the ``stages`` layout, the bounds of ``e_0``) are set per solve with :func:`stage_bounds`.
     ``value_fn``: the value table of ``terminal="gpi-table"`` (:func:`terminal_interpolant`).
     """
-    if settings.shooting != "multiple":  # the field goes with cec.settings' next revision
-        raise GpijaxError(f"shooting={settings.shooting!r} was dropped: multiple shooting only")
     pb = _problem(scenario, settings)
     gaps = _dynamics_gaps(pb)
     _predict_positions(pb)

@@ -18,7 +18,6 @@ from gpijax.safety import CONTACT_PROBABILITY
 
 SOLVERS = ("ipopt", "fatrop", "sqpmethod")
 LAYOUTS = ("stages", "blocks")
-SHOOTINGS = ("multiple", "single")
 TERMINALS = ("none", "quadratic", "gpi", "gpi-table")
 #: Steps a plan needs to go round a disc: an undecided detour may wait the rest of the horizon.
 #: Measured on the suite (seeds 0..19): at N = 10 periods 2..6 track alike, at N = 5 already 2
@@ -38,7 +37,7 @@ class CECSettings:
     quantile of the per-step contact probability): 0.19 m at k = 1 for the default robot
     (``z_p = 4.75`` at ``p = 10⁻⁶``, ``σ_p`` = 0.04 m) growing to 0.26 m at k = 10, plus a stop cost, so
     that the plan never parks next to a disc where noise can push it in (it cannot back away
-    with ``v ≥ 0``). Chosen on the scenario suite, seeds 0..19 (README, "Choosing the defaults").
+    with ``v ≥ 0``). Chosen on the scenario suite, seeds 0..19 (docs: "Choosing the defaults", docs/defaults.md).
     :meth:`legacy` gives the old scheme (a constant soft 0.2 m margin, bare workspace).
 
     Attributes:
@@ -97,7 +96,6 @@ class CECSettings:
             ``DETOUR_LEAD`` = 6 steps to go round the disc (4 at N = 10, every step at N ≤ 7).
         detour_hysteresis: a detour plan replaces the warm-started one only if its cost is lower
             by this fraction (no chattering between two near-equal sides).
-        shooting: ``multiple`` (errors are decision variables) or ``single`` (``blocks`` layout only).
         layout: order of the decision vector and constraints (:class:`cec.nlp.NLPLayout`):
             ``stages`` (stage by stage, as fatrop needs) or ``blocks`` (the 0.1.0 order).
         codegen: run the solver on the NLP's functions compiled to C (:mod:`cec.codegen`, cached on
@@ -197,7 +195,6 @@ class CECSettings:
     norm_eps: float = number(
         0.1, "CEC: smoothing ε (m) of the norm term at zero error", lo=0.0, lo_open=True
     )
-    shooting: str = choice("multiple", "CEC: shooting (single: --layout blocks only)", SHOOTINGS)
     layout: str = choice("stages", "CEC: order of the decision vector and constraints", LAYOUTS)
     codegen: bool | None = switch(
         None,
@@ -238,14 +235,6 @@ class CECSettings:
     def __post_init__(self):
         validate(self)  # every field against its spec (gpijax.flags): one table, one place
         # the rules that join two fields
-        if self.layout == "stages" and self.shooting != "multiple":
-            raise field_error(
-                GpijaxError,
-                CECSettings,
-                "shooting",
-                f"shooting {self.shooting!r} needs layout 'blocks' (the stages layout's states "
-                "are the errors)",
-            )
         if self.solver == "fatrop" and self.layout != "stages":
             raise field_error(
                 GpijaxError,

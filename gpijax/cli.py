@@ -302,7 +302,7 @@ def _add_simulate(sub) -> None:
         "--lookup",
         choices=MODES,
         default=DEFAULT_MODE,
-        help="GPI: how the lookup controller reads the policy (lookahead tracked best, see README)",
+        help="GPI: how the lookup controller reads the policy (lookahead tracked best on the suite)",
     )
     sim.add_argument(
         "--no-extend",

@@ -505,9 +505,6 @@ def test_layout_pack_and_split_are_inverse():
 def test_layout_and_solver_combinations_are_checked():
     with pytest.raises(GpijaxError, match="fatrop"):
         CECSettings(solver="fatrop", layout="blocks")
-    # single shooting was dropped from the NLP (the settings field goes with cec.settings)
-    with pytest.raises(GpijaxError, match="shooting"):
-        CECController(Scenario(), CECSettings(shooting="single", layout="blocks", solver="ipopt"))
 
 
 def test_rescue_solves_with_ipopt_from_the_stopping_plan(scenario):

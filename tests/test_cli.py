@@ -283,7 +283,7 @@ def _every_field():
             yield section, f.name, field_specs(cls)[f.name], f.default
 
 
-#: The CEC's solver and layout every value below is set with (the shooting 'single' needs them).
+#: The CEC's solver and layout every value below is set with (so that every layout value is valid).
 BASE = ["--set", "cec.solver=ipopt", "--set", "cec.layout=blocks"]
 
 
