@@ -144,7 +144,8 @@ def bench_scaling(quick: bool) -> dict:
     the design report's resolution trade-off.
     """
     from gpijax.cache import cache_path
-    from gpijax.lookup import LookupController, load_policy
+    from gpijax.lookup import LookupController
+    from gpijax.policy_file import load_policy
     from gpijax.scenario import Scenario
     from gpijax.settings import SolverSettings
     from gpijax.simulation import run_seeds

@@ -89,7 +89,7 @@ class CECController:
             self.terminal_fit = gpi_terminal(scenario, settings.terminal_res, policy_file)
         elif settings.terminal == "gpi-table":
             from gpijax.errors import GpijaxError
-            from gpijax.lookup import load_policy
+            from gpijax.policy_file import load_policy
 
             if policy_file is None:
                 raise GpijaxError("--terminal gpi-table needs --policy F.h5 (a GPI policy file)")

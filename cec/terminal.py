@@ -126,7 +126,7 @@ def gpi_terminal(scenario: Scenario, res: tuple[int, int, int], policy_file=None
     """The fitted terminal value: of the policy file's value when given, else of the obstacle-free
     problem solved by GPI at ``res`` (from the policy cache when it has it)."""
     if policy_file is not None:
-        from gpijax.lookup import load_policy
+        from gpijax.policy_file import load_policy
 
         table = load_policy(policy_file, scenario=scenario)
     else:

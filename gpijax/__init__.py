@@ -56,7 +56,7 @@ _LAZY = {
     "solve": ("gpijax.solver", "solve"),
     "build_mdp": ("gpijax.mdp", "build_mdp"),
     "DiscreteMDP": ("gpijax.mdp", "DiscreteMDP"),
-    "Solution": ("gpijax.policy_file", "Solution"),
+    "Solution": ("gpijax.solution", "Solution"),
     "PolicyTable": ("gpijax.policy_file", "PolicyTable"),
     "write_policy": ("gpijax.policy_file", "write_policy"),
     "load_policy": ("gpijax.policy_file", "load_policy"),

@@ -31,13 +31,8 @@ from pathlib import Path
 from .devices import is_main_process
 from .errors import OutputError, PolicyFileError
 from .fileio import file_lock, remove_stale_lock
-from .policy_file import (
-    PolicyTable,
-    content_hash,
-    load_policy,
-    table_from_solution,
-    write_policy,
-)
+from .hashing import content_hash
+from .policy_file import PolicyTable, load_policy, table_from_solution, write_policy
 from .progress import log, progress_callback, report
 from .scenario import Scenario
 from .settings import SolverSettings

@@ -541,7 +541,7 @@ def cmd_cache(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from .lookup import describe_policy_file
+    from .describe import describe_policy_file
 
     print(describe_policy_file(args.file))
     return 0

@@ -51,13 +51,14 @@ import numpy as np
 
 from .dynamics import error_step, tracking_error
 from .errors import GpijaxError, PolicyFileError
-from .policy_file import PolicyTable, Solution, describe_policy_file, load_policy
+from .policy_file import PolicyTable
 from .safety import CONTACT_PROBABILITY, SafetyCheck, normalized_clearance, position_stds
 from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE  # the one default (CLI, demo, notebooks)
 from .settings import LOOKUP_MODES as MODES
 from .settings import SolverSettings
+from .solution import Solution
 
-__all__ = ["LookupController", "load_policy", "describe_policy_file", "MODES", "DEFAULT_MODE"]
+__all__ = ["LookupController", "MODES", "DEFAULT_MODE"]
 
 
 class LookupController:

@@ -126,7 +126,7 @@ def prolong(source, fine_grid: ErrorGrid) -> tuple[np.ndarray, np.ndarray]:
     """The value and policy of a coarse solution carried to the nodes of ``fine_grid``.
 
     Args:
-        source: a :class:`~gpijax.policy_file.Solution` or :class:`~gpijax.policy_file.PolicyTable`
+        source: a :class:`~gpijax.solution.Solution` or :class:`~gpijax.policy_file.PolicyTable`
             (anything with ``grid``, ``value`` and ``policy`` in the ``(T, NX, NY, NTH)`` layout).
         fine_grid: the grid to carry it to (same period T).
 
@@ -254,7 +254,7 @@ def solve_multilevel(
             ``converged``, ``seconds``.
 
     Returns:
-        The finest level's :class:`~gpijax.policy_file.Solution` (its ``history`` is that
+        The finest level's :class:`~gpijax.solution.Solution` (its ``history`` is that
         level's); ``timings`` gains ``coarse_levels_s`` (the coarser levels, cache loads
         included) and ``multilevel_s`` (everything).
 

@@ -28,7 +28,6 @@ line.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import sys
@@ -43,50 +42,29 @@ from . import __version__
 from .errors import GpijaxError, PolicyFileError, ScenarioError
 from .fileio import atomic_path
 from .grid import ErrorGrid
-from .scenario import Scenario, Table, dumps_toml, from_dict, to_dict
+from .hashing import SOLVER_VERSION, content_hash, scenario_hash
+from .scenario import Scenario, Table, dumps_toml, from_dict
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-if TYPE_CHECKING:  # the MDP module imports JAX; this one never does
-    from .mdp import DiscreteMDP
+if TYPE_CHECKING:
     from .settings import SolverSettings
+    from .solution import Solution
 
 FORMAT = "gpijax-policy"
 FORMAT_VERSION = 1
-SOLVER_VERSION = "mpi-3"  # bump when the numerics of a solve change (3: shift rows, scale ties)
 
-
-def _digest(obj) -> str:
-    return hashlib.sha256(
-        json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()
-    ).hexdigest()
-
-
-def scenario_hash(scenario: Scenario) -> str:
-    """Hash of what a policy depends on: the scenario without ``[episode]``.
-
-    The start state and the number of steps do not change the solved policy, so they are left
-    out (a policy serves any start). A table reference counts by its rows, not its path.
-    """
-    d = to_dict(scenario)
-    d.pop("episode")
-    if scenario.reference.kind == "table":
-        d["reference"] = {"kind": "table", "rows": [list(r) for r in scenario.reference.rows]}
-    return _digest(d)
-
-
-def content_hash(scenario: Scenario, settings) -> str:
-    """Hash of everything that determines a solution: scenario, solver settings, solver version."""
-    return _digest(
-        {
-            "scenario": scenario_hash(scenario),
-            "settings": settings.to_dict(),
-            "solver": SOLVER_VERSION,
-        }
-    )
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "PolicyTable",
+    "load_policy",
+    "table_from_solution",
+    "write_policy",
+]
 
 
 @dataclass
@@ -117,7 +95,7 @@ class PolicyTable:
 
     @property
     def content_hash(self) -> str | None:
-        """The content hash the policy was solved under (see :func:`content_hash`)."""
+        """The content hash the policy was solved under (:func:`~gpijax.hashing.content_hash`)."""
         return self.attrs.get("content_hash")
 
     @property
@@ -134,63 +112,6 @@ class PolicyTable:
             raise PolicyFileError(f"policy file settings are unreadable: {exc}") from None
 
 
-@dataclass
-class Solution:
-    """A solved policy with its value function, convergence record and provenance (NumPy arrays).
-
-    What :func:`gpijax.solver.solve` returns. It carries the scenario and settings it was solved
-    for, so :class:`~gpijax.lookup.LookupController` serves it directly and :func:`write_policy`
-    writes it without re-passing them.
-
-    Attributes:
-        policy: ``(T, NX, NY, NTH)`` int32 control index (``iv * NW + iw``).
-        value: ``(T, NX, NY, NTH)`` float32 value function.
-        mdp: the discretized problem it solves.
-        history: one dict per improvement: iteration, residual, changed, eval sweeps, times.
-        converged: whether the stopping rule was met before ``max_iter``.
-        clamped_fraction: share of (state, control) pairs whose mean left the position grid.
-        timings: seconds per phase (improve, tables, evaluate, total; ``first_improve_s`` includes
-            compilation).
-        scenario: the scenario it was solved for.
-        settings: the :class:`~gpijax.settings.SolverSettings` it was solved with.
-    """
-
-    policy: np.ndarray
-    value: np.ndarray
-    mdp: DiscreteMDP
-    history: list[dict] = field(default_factory=list)
-    converged: bool = False
-    clamped_fraction: float = 0.0
-    timings: dict = field(default_factory=dict)
-    scenario: Scenario | None = None
-    settings: SolverSettings | None = None
-
-    @property
-    def grid(self) -> ErrorGrid:
-        return self.mdp.grid
-
-    @property
-    def content_hash(self) -> str:
-        """Hash of everything that determined this solution (the policy file's and cache's key)."""
-        scenario, settings = self._provenance()
-        return content_hash(scenario, settings)
-
-    def _provenance(self):
-        if self.scenario is None or self.settings is None:
-            raise GpijaxError(
-                "this Solution does not carry its scenario and settings; pass them explicitly"
-            )
-        return self.scenario, self.settings
-
-    def table(self) -> PolicyTable:
-        """The :class:`PolicyTable` of this solution, in memory (what writing then loading gives)."""
-        return table_from_solution(self)
-
-    def write(self, path: str | Path) -> Path:
-        """Write this solution as a policy file (:func:`write_policy`)."""
-        return write_policy(path, self)
-
-
 _HISTORY_KEYS = (
     "residual",
     "relative_residual",
@@ -201,7 +122,9 @@ _HISTORY_KEYS = (
 )
 
 
-def _policy_contents(solution, scenario: Scenario, settings) -> tuple[dict, dict]:
+def _policy_contents(
+    solution: Solution, scenario: Scenario, settings: SolverSettings
+) -> tuple[dict, dict]:
     """The datasets and attributes of a policy file, as written (and as served from memory)."""
     mdp = solution.mdp
     g = mdp.grid
@@ -238,7 +161,9 @@ def _policy_contents(solution, scenario: Scenario, settings) -> tuple[dict, dict
     return arrays, attrs
 
 
-def _resolve(solution, scenario, settings) -> tuple[Scenario, SolverSettings]:
+def _resolve(
+    solution: Solution, scenario: Scenario | None, settings: SolverSettings | None
+) -> tuple[Scenario, SolverSettings]:
     """The scenario and settings to write with ``solution``: its own unless given (and then equal)."""
     own_sc, own_st = getattr(solution, "scenario", None), getattr(solution, "settings", None)
     scenario = own_sc if scenario is None else scenario
@@ -255,7 +180,9 @@ def _resolve(solution, scenario, settings) -> tuple[Scenario, SolverSettings]:
     return scenario, settings
 
 
-def table_from_solution(solution, scenario: Scenario | None = None, settings=None) -> PolicyTable:
+def table_from_solution(
+    solution: Solution, scenario: Scenario | None = None, settings: SolverSettings | None = None
+) -> PolicyTable:
     """The :class:`PolicyTable` that :func:`write_policy` then :func:`load_policy` would give.
 
     ``scenario`` and ``settings`` default to those the solution carries.
@@ -274,9 +201,12 @@ def table_from_solution(solution, scenario: Scenario | None = None, settings=Non
 
 
 def write_policy(
-    path: str | Path, solution, scenario: Scenario | None = None, settings=None
+    path: str | Path,
+    solution: Solution,
+    scenario: Scenario | None = None,
+    settings: SolverSettings | None = None,
 ) -> Path:
-    """Write a :class:`Solution` atomically (temporary file, then rename).
+    """Write a :class:`~gpijax.solution.Solution` atomically (temporary file, then rename).
 
     ``scenario`` and ``settings`` default to those the solution carries (if given, they must
     hash the same). Raises :class:`~gpijax.errors.OutputError` when the file cannot be written
@@ -330,7 +260,7 @@ def load_policy(
     path: str | Path,
     scenario: Scenario | None = None,
     expected_hash: str | None = None,
-    settings=None,
+    settings: SolverSettings | None = None,
 ) -> PolicyTable:
     """Read and validate a policy file.
 
@@ -356,6 +286,29 @@ def load_policy(
     """
     path = Path(path)
     name = str(path)
+    arrays, attrs = _read_file(path, name)
+    _check_json_attrs(name, attrs)
+    grid = _check_arrays(name, arrays)
+    ref, ctl = arrays["reference"], arrays["controls"]
+    if expected_hash is not None and attrs.get("content_hash") != expected_hash:
+        raise PolicyFileError(f"{name}: content hash does not match the requested solve")
+    if scenario is not None:
+        _check_against(name, scenario, settings, grid, ref, ctl, attrs)
+    _file_scenario(name, attrs, ref)  # after the comparison, whose message says more
+    return PolicyTable(
+        grid=grid,
+        policy=arrays["policy"].astype(np.int32),
+        value=arrays["value"],
+        controls=ctl.astype(np.float64),
+        reference=ref.astype(np.float64),
+        attrs=attrs,
+        requested=scenario,
+    )
+
+
+def _read_file(path: Path, name: str) -> tuple[dict, dict]:
+    """The required datasets (checked to be datasets of the right dtype kind) and the decoded
+    attributes of the policy file ``path`` (``name`` in messages); one-line errors."""
     if not path.exists():
         raise PolicyFileError(f"{name}: no such file")
     if path.is_dir():
@@ -366,19 +319,7 @@ def load_policy(
                 raise PolicyFileError(
                     f"{name}: not a gpijax policy file (format attribute missing)"
                 )
-            arrays = {}
-            for key in _REQUIRED:
-                if key not in f:
-                    raise PolicyFileError(f"{name}: missing dataset /{key}")
-                obj = f[key]
-                if not isinstance(obj, h5py.Dataset):
-                    raise PolicyFileError(
-                        f"{name}: /{key} is a {type(obj).__name__}, not a dataset"
-                    )
-                kinds, what = _KINDS[key]
-                if obj.dtype.kind not in kinds:
-                    raise PolicyFileError(f"{name}: /{key} has dtype {obj.dtype}, expected {what}")
-                arrays[key] = obj[()]
+            arrays = {key: _read_dataset(f, key, name) for key in _REQUIRED}
             attrs = {k: _attr(v) for k, v in f.attrs.items()}
     except PolicyFileError:
         raise
@@ -387,6 +328,24 @@ def load_policy(
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
         msg = _first_line(exc)
         raise PolicyFileError(f"{name}: unreadable HDF5 (truncated or corrupt): {msg}") from None
+    return arrays, attrs
+
+
+def _read_dataset(f: h5py.File, key: str, name: str) -> np.ndarray:
+    """Dataset ``/key`` of the open file ``f``, which must be a dataset of the kind of :data:`_KINDS`."""
+    if key not in f:
+        raise PolicyFileError(f"{name}: missing dataset /{key}")
+    obj = f[key]
+    if not isinstance(obj, h5py.Dataset):
+        raise PolicyFileError(f"{name}: /{key} is a {type(obj).__name__}, not a dataset")
+    kinds, what = _KINDS[key]
+    if obj.dtype.kind not in kinds:
+        raise PolicyFileError(f"{name}: /{key} has dtype {obj.dtype}, expected {what}")
+    return obj[()]
+
+
+def _check_json_attrs(name: str, attrs: dict) -> None:
+    """Each JSON attribute present must decode to the type of :data:`_JSON_ATTRS`."""
     for key, want in _JSON_ATTRS.items():
         if key in attrs:
             try:
@@ -395,6 +354,11 @@ def load_policy(
                 ok = False
             if not ok:
                 raise PolicyFileError(f"{name}: attribute {key} is not a JSON {want.__name__}")
+
+
+def _check_arrays(name: str, arrays: dict) -> ErrorGrid:
+    """The grid of the datasets ``arrays``, once they are finite and of consistent shapes, the
+    policy's indices within the control table and the axes the uniform ones gpijax writes."""
     for key in _REQUIRED:
         if key != "policy" and not np.all(np.isfinite(arrays[key])):
             raise PolicyFileError(f"{name}: /{key} holds non-finite numbers")
@@ -425,20 +389,7 @@ def load_policy(
     grid = ErrorGrid(nx=len(ex), ny=len(ey), nth=len(eth), extent=extent, period=T)
     if not (np.allclose(ex, grid.ex) and np.allclose(ey, grid.ey) and np.allclose(eth, grid.eth)):
         raise PolicyFileError(f"{name}: grid axes are not the uniform axes gpijax writes")
-    if expected_hash is not None and attrs.get("content_hash") != expected_hash:
-        raise PolicyFileError(f"{name}: content hash does not match the requested solve")
-    if scenario is not None:
-        _check_against(name, scenario, settings, grid, ref, ctl, attrs)
-    _file_scenario(name, attrs, ref)  # after the comparison, whose message says more
-    return PolicyTable(
-        grid=grid,
-        policy=pol.astype(np.int32),
-        value=val,
-        controls=ctl.astype(np.float64),
-        reference=ref.astype(np.float64),
-        attrs=attrs,
-        requested=scenario,
-    )
+    return grid
 
 
 def _first_line(exc: Exception) -> str:
@@ -451,7 +402,7 @@ def _file_scenario(name: str, attrs: dict, ref: np.ndarray) -> Scenario:
 
     A table reference is rebuilt from the file's ``/reference`` rows (``ref``, row T repeating
     row 0), not from its CSV file, which need not exist any more: the hash counts the rows, not
-    the path (:func:`scenario_hash`).
+    the path (:func:`~gpijax.hashing.scenario_hash`).
 
     Raises:
         PolicyFileError: either attribute missing or not text, ``scenario_toml`` not TOML or not a
@@ -546,56 +497,3 @@ def _check_against(name, scenario, settings, grid, ref, ctl, attrs) -> None:
         raise PolicyFileError(
             f"{name}: solver settings (cost, transition, ...) differ from the requested ones"
         )
-
-
-def _num(v) -> float:
-    """A number from an attribute for display (NaN where it is not one)."""
-    if isinstance(v, bool):
-        return float(v)
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
-
-
-def describe_policy_file(path: str | Path) -> str:
-    """Human-readable summary of a policy file (``gpijax info``).
-
-    Raises:
-        PolicyFileError: what :func:`load_policy` refuses, edited provenance included (the
-            scenario shown is the one that hashes to the file's ``scenario_hash``).
-    """
-    p = load_policy(path)  # validates the JSON attributes and the scenario's hash too
-    g, a = p.grid, p.attrs
-    settings = json.loads(a.get("settings_json", "{}"))
-    hist = [h for h in json.loads(a.get("history_json", "[]")) if isinstance(h, dict)]
-    lines = [
-        f"{path}",
-        f"  format        {a.get('format')} v{a.get('format_version')}, gpijax {a.get('package_version')}",
-        f"  grid          {g.nx}x{g.ny}x{g.nth} over e_x, e_y in [-{g.extent:g}, {g.extent:g}] m, T = {g.period}"
-        f" ({g.n_states:,} states)",
-        f"  controls      {len(p.controls)} (v in [{p.controls[:, 0].min():g}, {p.controls[:, 0].max():g}],"
-        f" w in [{p.controls[:, 1].min():g}, {p.controls[:, 1].max():g}])",
-        f"  transition    {a.get('transition')}",
-        f"  settings      {json.dumps(settings)}",
-        f"  converged     {bool(a.get('converged'))} after {len(hist)} improvements, "
-        f"{sum(_num(h.get('eval_sweeps')) for h in hist):g} evaluation sweeps",
-    ]
-    if hist:
-        lines.append(
-            f"  residual      {_num(hist[-1].get('residual')):.4g} "
-            f"(relative {_num(hist[-1].get('relative_residual')):.2e})"
-        )
-    timings = json.loads(a.get("timings_json", "{}"))
-    if timings:
-        lines.append(f"  solve time    {_num(timings.get('total')):.1f} s")
-    lines.append(
-        f"  clamped       {100 * _num(a.get('clamped_fraction')):.2f}% of pairs at the grid edge"
-    )
-    lines.append(f"  value         min {p.value.min():.4g}, max {p.value.max():.4g}")
-    sc = p.scenario
-    lines.append(
-        f"  scenario      {sc.reference.kind} reference, cost preset {sc.cost.preset!r}, gamma {sc.cost.gamma}"
-    )
-    lines.append(f"  content hash  {a.get('content_hash')}")
-    return "\n".join(lines)

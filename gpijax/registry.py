@@ -148,7 +148,8 @@ def _make_simple(scenario, options):
 
 def _make_gpi(scenario, options):
     """The lookup controller of ``--policy``, else of the cached (or freshly solved) policy."""
-    from .lookup import LookupController, load_policy
+    from .lookup import LookupController
+    from .policy_file import load_policy
 
     if options.policy:
         policy = load_policy(options.policy, scenario=scenario)

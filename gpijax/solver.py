@@ -54,10 +54,10 @@ from .kernels import (
     policy_cost,
 )
 from .mdp import DiscreteMDP, build_axes, build_mdp, error_grid
-from .policy_file import Solution
 from .progress import Progress, progress_callback, report
 from .scenario import Scenario
 from .settings import SolverSettings
+from .solution import Solution
 
 configure_cpu_devices()  # before JAX starts its backend (no-op when it already has)
 
@@ -451,7 +451,7 @@ def solve(
             actions where they tie the minimum and counts its changes against them.
 
     Returns:
-        :class:`~gpijax.policy_file.Solution`, carrying ``scenario`` and ``settings``.
+        :class:`~gpijax.solution.Solution`, carrying ``scenario`` and ``settings``.
     """
     settings = SolverSettings() if settings is None else settings
     t_start = time.perf_counter()

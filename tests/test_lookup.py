@@ -7,14 +7,16 @@ import pytest
 
 from gpijax import Scenario, SimpleController, run_seeds
 from gpijax.cache import solve_cached
-from gpijax.lookup import LookupController, load_policy
+from gpijax.lookup import LookupController
+from gpijax.policy_file import load_policy
 from gpijax.scenario import dumps_toml
 from gpijax.settings import SolverSettings
 
 
 def test_lookup_controller_imports_no_jax():
     code = (
-        "import sys; import gpijax.lookup, gpijax.policy_file, gpijax.simulation, gpijax.cache; "
+        "import sys; import gpijax.lookup, gpijax.policy_file, gpijax.solution, gpijax.hashing, "
+        "gpijax.describe, gpijax.simulation, gpijax.cache; "
         "bad = [m for m in sys.modules if m == 'jax' or m.startswith('jax.') or m.startswith('jaxlib')]; "
         "print(bad); sys.exit(1 if bad else 0)"
     )

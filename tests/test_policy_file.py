@@ -131,7 +131,7 @@ def test_cli_solve_info_and_errors(solved, tmp_path):
 
 
 def test_scenario_hash_leaves_out_the_episode():
-    from gpijax.policy_file import scenario_hash
+    from gpijax.hashing import scenario_hash
     from gpijax.scenario import load_scenario
 
     base = scenario_hash(load_scenario())
@@ -176,7 +176,7 @@ EDITED = "scenario_toml does not hash to its scenario_hash (edited provenance)"
 def _refused_everywhere(p, match, capsys, scenario=None):
     """``load_policy``, ``describe_policy_file`` and ``gpijax info`` refuse ``p`` in one line."""
     from gpijax.cli import main
-    from gpijax.policy_file import describe_policy_file
+    from gpijax.describe import describe_policy_file
 
     calls = [lambda: load_policy(p), lambda: describe_policy_file(p)]
     if scenario is not None:
@@ -205,7 +205,7 @@ def test_edited_scenario_toml_refused(solved, tmp_path, copy_and_edit, capsys):
     # the unedited file still loads, with and without the scenario, and `info` shows it
     assert load_policy(path).scenario == s
     assert load_policy(path, scenario=s).scenario == s
-    from gpijax.policy_file import describe_policy_file
+    from gpijax.describe import describe_policy_file
 
     assert "lissajous reference" in describe_policy_file(path)
 
@@ -249,7 +249,7 @@ def test_episode_edit_is_not_provenance(solved, tmp_path, copy_and_edit):
 
 def test_table_reference_checked_from_its_rows(tiny_scenario, tmp_path, copy_and_edit, capsys):
     """A table reference's provenance is its rows in the file: the CSV may be gone."""
-    from gpijax.policy_file import describe_policy_file
+    from gpijax.describe import describe_policy_file
     from gpijax.scenario import load_scenario
 
     csv = tmp_path / "ref.csv"

@@ -210,7 +210,7 @@ def test_scenario_show_round_trips_shapes(tmp_path, capsys):
 def test_disc_only_worlds_keep_their_dict_and_hash():
     """Empty boxes and polygons are left out of the dict, so the hashes of disc-only scenarios
     (policy cache, floors) are what they were before shapes existed."""
-    from gpijax.policy_file import scenario_hash
+    from gpijax.hashing import scenario_hash
     from gpijax.scenario import to_dict
 
     pinned = {

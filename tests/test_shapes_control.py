@@ -141,7 +141,7 @@ def test_policy_file_carries_boxes_and_polygons(tmp_path, tiny_scenario):
     """A policy solved with a box and a polygon writes them into its scenario_toml, which hashes
     to its scenario_hash, and loads back as the same scenario."""
     from gpijax import SolverSettings, load_policy, solve, write_policy
-    from gpijax.policy_file import scenario_hash
+    from gpijax.hashing import scenario_hash
 
     world = dataclasses.replace(
         tiny_scenario.world, boxes=(BOX,), polygons=(((1.0, 1.0), (2.0, 1.0), (1.5, 2.0)),)
