@@ -82,7 +82,8 @@ from cec.nlp import polygon_margin, shape_planes
 from gpijax.controllers import SimpleController
 from gpijax.dynamics import TWO_PI, tracking_error, unicycle_step, wrap_angle
 from gpijax.fileio import atomic_write_text
-from gpijax.scenario import Scenario, dumps_toml, load_scenario, to_dict
+from gpijax.scenario import Scenario, load_scenario
+from gpijax.scenario_toml import dumps_toml, to_dict
 from gpijax.scores import score_episode
 from gpijax.shapes import smooth_margin
 from gpijax.simulation import simulate

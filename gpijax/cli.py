@@ -376,7 +376,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _scenario(args):
-    from .scenario import load_scenario, scenario_warnings
+    from .scenario import load_scenario
+    from .validation import scenario_warnings
 
     scenario = load_scenario(args.scenario, overrides=args.overrides, preset=args.preset)
     for line in scenario_warnings(scenario):
@@ -437,7 +438,7 @@ def _check_outputs(*items) -> None:
 
 
 def cmd_simulate(args) -> int:
-    from .scenario import dumps_toml
+    from .scenario_toml import dumps_toml
     from .simulation import run_seeds, simulate
 
     if args.seeds < 1:
@@ -470,7 +471,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_scenario(args) -> int:
-    from .scenario import dumps_toml
+    from .scenario_toml import dumps_toml
 
     if args.scenario_command == "list":
         from .scenarios import SUITE, describe

@@ -9,6 +9,9 @@ the folder is written. Output paths are checked *before* the work starts
 :func:`file_lock` serializes work between processes with an advisory ``fcntl.flock`` on a lock
 file (the policy cache takes one per entry, so two solves of the same problem do not both run);
 where Python has no ``fcntl`` (Windows) it does not lock.
+
+:func:`read_text` reads an input file of a scenario (the TOML file, a reference's CSV) as UTF-8
+text, every failure one :class:`~gpijax.errors.ScenarioError` line.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from .errors import OutputError
+from .errors import OutputError, ScenarioError
 
 try:
     import fcntl
@@ -147,6 +150,28 @@ def atomic_path(path: str | Path, suffix: str = "", ext: str = "") -> Iterator[P
         with contextlib.suppress(OSError):
             if tmp.exists():
                 tmp.unlink()
+
+
+def read_text(path: Path, what: str) -> str:
+    """The text of an input file as UTF-8 (a leading byte-order mark is dropped).
+
+    Args:
+        path: the file.
+        what: what it is, for messages (``"scenario file"``, ``"reference.file"``).
+
+    Raises:
+        ScenarioError: the file cannot be read, or is not UTF-8 (naming the first bad byte).
+    """
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"cannot read {what} {str(path)!r}: {exc.strerror}") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            f"{what} {str(path)!r} is not UTF-8 text (byte {exc.start}: {data[exc.start : exc.start + 1]!r})"
+        ) from None
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

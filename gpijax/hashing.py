@@ -11,7 +11,8 @@ import hashlib
 import json
 from typing import TYPE_CHECKING
 
-from .scenario import Scenario, to_dict
+from .scenario import Scenario
+from .scenario_toml import to_dict
 
 if TYPE_CHECKING:
     from .settings import SolverSettings

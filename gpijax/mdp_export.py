@@ -20,7 +20,8 @@ import numpy as np
 
 from .errors import LimitError
 from .fileio import atomic_path
-from .scenario import Scenario, dumps_toml
+from .scenario import Scenario
+from .scenario_toml import dumps_toml
 from .settings import SolverSettings
 
 MAX_ENTRIES = 40_000_000  # T * S * U * K above which export is refused

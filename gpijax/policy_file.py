@@ -43,7 +43,8 @@ from .errors import GpijaxError, PolicyFileError, ScenarioError
 from .fileio import atomic_path
 from .grid import ErrorGrid
 from .hashing import SOLVER_VERSION, content_hash, scenario_hash
-from .scenario import Scenario, Table, dumps_toml, from_dict
+from .scenario import Scenario, Table
+from .scenario_toml import dumps_toml, from_dict
 
 if sys.version_info >= (3, 11):
     import tomllib

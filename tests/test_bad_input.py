@@ -26,7 +26,8 @@ from gpijax.cache import cache_path, solve_cached
 from gpijax.cli import main
 from gpijax.errors import GpijaxError, LimitError, OutputError, PolicyFileError
 from gpijax.policy_file import load_policy
-from gpijax.scenario import dumps_toml, load_scenario
+from gpijax.scenario import load_scenario
+from gpijax.scenario_toml import dumps_toml
 from gpijax.settings import SolverSettings, parse_res
 
 TINY = [

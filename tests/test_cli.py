@@ -5,7 +5,7 @@ import sys
 import pytest
 
 from gpijax.cli import main
-from gpijax.scenario import loads_toml
+from gpijax.scenario_toml import loads_toml
 
 
 def run(*args):

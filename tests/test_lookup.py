@@ -9,7 +9,7 @@ from gpijax import Scenario, SimpleController, run_seeds
 from gpijax.cache import solve_cached
 from gpijax.lookup import LookupController
 from gpijax.policy_file import load_policy
-from gpijax.scenario import dumps_toml
+from gpijax.scenario_toml import dumps_toml
 from gpijax.settings import SolverSettings
 
 

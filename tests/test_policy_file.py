@@ -211,7 +211,7 @@ def test_edited_scenario_toml_refused(solved, tmp_path, copy_and_edit, capsys):
 
 
 def test_other_valid_scenario_toml_refused(solved, tmp_path, copy_and_edit, capsys):
-    from gpijax.scenario import dumps_toml
+    from gpijax.scenario_toml import dumps_toml
 
     other = dumps_toml(Scenario().with_preset("seed"))
     p = copy_and_edit(solved[2], tmp_path / "o.h5", _set_scenario_toml(other))

@@ -164,7 +164,7 @@ def test_both_controllers_count_overrides():
     them, and leaves them alone with ``safety=False``."""
     from gpijax.cache import solve_cached
     from gpijax.lookup import LookupController
-    from gpijax.scenario import dumps_toml
+    from gpijax.scenario_toml import dumps_toml
     from gpijax.settings import SolverSettings
 
     s = Scenario()

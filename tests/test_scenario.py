@@ -4,14 +4,8 @@ import numpy as np
 import pytest
 
 from gpijax.errors import ScenarioError
-from gpijax.scenario import (
-    COST_PRESETS,
-    Circle,
-    Scenario,
-    dumps_toml,
-    load_scenario,
-    loads_toml,
-)
+from gpijax.scenario import COST_PRESETS, Circle, Scenario, load_scenario
+from gpijax.scenario_toml import dumps_toml, loads_toml
 
 
 def test_defaults_are_scenario_md():
@@ -153,8 +147,8 @@ def test_lissajous_that_does_not_close_is_refused():
 
 
 def test_suite_scenarios_load_by_name_and_are_sound():
-    from gpijax.scenario import scenario_warnings
     from gpijax.scenarios import SUITE, describe
+    from gpijax.validation import scenario_warnings
 
     assert len(SUITE) >= 7 and SUITE[0] == "default"
     assert load_scenario("default") == Scenario()
@@ -166,7 +160,7 @@ def test_suite_scenarios_load_by_name_and_are_sound():
 
 
 def test_start_inside_an_obstacle_is_a_warning_not_an_error():
-    from gpijax.scenario import scenario_warnings
+    from gpijax.validation import scenario_warnings
 
     s = load_scenario(overrides=["episode.start=[-2.0, -2.0, 0.0]"])
     (line,) = scenario_warnings(s)
@@ -211,7 +205,7 @@ def test_disc_only_worlds_keep_their_dict_and_hash():
     """Empty boxes and polygons are left out of the dict, so the hashes of disc-only scenarios
     (policy cache, floors) are what they were before shapes existed."""
     from gpijax.hashing import scenario_hash
-    from gpijax.scenario import to_dict
+    from gpijax.scenario_toml import to_dict
 
     pinned = {
         "default": "8cfcdf378b49eb7ef26c23290bccbdbb2dd6cec76dabe8762c798d6d138a288e",
@@ -234,7 +228,7 @@ def test_disc_only_worlds_keep_their_dict_and_hash():
 
 
 def test_start_inside_a_box_or_polygon_is_a_warning():
-    from gpijax.scenario import scenario_warnings
+    from gpijax.validation import scenario_warnings
 
     s = load_scenario(overrides=["world.boxes=[[1.5, 0.0, 0.4, 0.4, 0.5]]"])
     (line,) = scenario_warnings(s)
@@ -248,8 +242,8 @@ def test_start_inside_a_box_or_polygon_is_a_warning():
 def test_shape_scenarios_are_sound(name):
     """The two scenario files with boxes and polygons (not in the suite yet): load, round-trip,
     no warnings, a reference inside the workspace that crosses an obstacle."""
-    from gpijax.scenario import scenario_warnings
     from gpijax.scenarios import HERE
+    from gpijax.validation import scenario_warnings
 
     s = load_scenario(HERE / f"{name}.toml")
     assert s.world.boxes and s.world.polygons
