@@ -51,8 +51,9 @@ def jax_sweeps(mdp, devices=None):
     Returns ``(improve(V, old) -> (T V, policy), evaluate(V, policy, n) -> V, n_devices)``, with
     ``V`` and policies as ``(T, NX, NY, NTH)`` device arrays moved into the solver's layout once.
     """
+    from gpijax.devices import device_count
     from gpijax.kernels import kernel_data
-    from gpijax.solver import device_count, operators
+    from gpijax.sharding import operators
 
     data, shape = kernel_data(mdp)
     n_dev = device_count(mdp.grid.period, devices)

@@ -7,6 +7,9 @@ must be set before JAX starts its backend; :func:`configure_cpu_devices` does so
 first and leaves an already started backend (or a user's own setting) alone.
 
 ``GPIJAX_CPU_DEVICES=N`` overrides the count (``1`` keeps JAX's default of one CPU device).
+
+:func:`device_count` is how many devices a solve splits its time axis over
+(:mod:`gpijax.sharding`); :func:`start_processes` joins a multi-process run.
 """
 
 from __future__ import annotations
@@ -56,6 +59,38 @@ def configure_cpu_devices(n: int | None = None) -> bool:
         flags = os.environ.get("XLA_FLAGS", "")
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
         return True
+
+
+def cpu_devices_missed() -> bool:
+    """True when JAX runs fewer CPU devices than cores and nobody asked for that (JAX was
+    started before :func:`configure_cpu_devices` could take effect)."""
+    import jax
+
+    asked = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+    asked = asked or bool(os.environ.get("GPIJAX_CPU_DEVICES", "").strip())
+    return not asked and len(jax.local_devices()) < cpu_device_count()
+
+
+def device_count(period: int, devices: int | None = None) -> int:
+    """Devices a solve of period T uses: ``devices`` (default all: every process's, after
+    :func:`start_processes`), at most T.
+
+    Raises:
+        GpijaxError: ``devices`` below 1, or fewer than all in a multi-process run.
+    """
+    import jax
+
+    from .errors import GpijaxError
+
+    every = len(jax.devices())
+    n = every if devices is None else int(devices)
+    if n < 1:
+        raise GpijaxError(f"devices must be at least 1, got {devices}")
+    if jax.process_count() > 1 and n < every:
+        raise GpijaxError(
+            f"--devices {n}: a multi-process solve uses every device ({every}); leave it out"
+        )
+    return min(n, every, period)
 
 
 def start_processes(

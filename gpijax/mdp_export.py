@@ -88,7 +88,8 @@ def export_mdp(
     max_memory_gib: float | None = None,
 ) -> Path:
     """Write the MDP and the solver's solution to ``out`` (atomically)."""
-    from .solver import check_memory_for, solve
+    from .memory import check_memory_for
+    from .solver import solve
 
     check_memory_for(scenario, settings, max_memory_gib)
     arrays = mdp_arrays(scenario, settings)

@@ -16,12 +16,9 @@ pytree):
 Stops when the policy is stable and the relative residual ``‖T V − V‖∞ / max(1, ‖T V‖∞)`` is
 below ``tol``. ``m = 0`` is value iteration.
 
-**Devices.** The time axis is split over the local devices (``devices``; default all): each
-holds a block of consecutive slices and receives its successor's first slice by a cyclic
-``lax.ppermute`` (a one-slice halo). On CPU, :mod:`gpijax` asks JAX for one CPU device per core
-(:func:`gpijax.devices.configure_cpu_devices`), which is how a solve uses every core. The number
-of devices is at most T; when it does not divide T, the last block is padded with masked
-slices.
+**Devices.** The time axis is split over the local devices (``devices``; default all; on CPU
+one per core): :mod:`gpijax.sharding`. The peak memory is estimated and checked before anything
+is allocated: :mod:`gpijax.memory`.
 
 Example::
 
@@ -33,332 +30,33 @@ Example::
 
 from __future__ import annotations
 
-import functools
-import math
 import time
 from collections.abc import Callable
 
 import numpy as np
 
-from .devices import configure_cpu_devices, cpu_device_count
-from .errors import GpijaxError, LimitError
-from .kernels import (
-    LANES,
-    TIE_RTOL,
-    KernelShape,
-    clamped_pairs,
-    evaluate_block,
-    improve_block,
-    kernel_bytes,
-    kernel_data,
-    policy_cost,
-)
-from .mdp import DiscreteMDP, build_axes, build_mdp, error_grid
+from .devices import configure_cpu_devices, cpu_devices_missed, device_count
+from .errors import GpijaxError
+from .kernels import TIE_RTOL, clamped_pairs, kernel_data
+from .mdp import DiscreteMDP, build_mdp
+from .memory import GIB, check_memory, check_memory_for
 from .progress import Progress, progress_callback, report
 from .scenario import Scenario
 from .settings import SolverSettings
+from .sharding import operators
 from .solution import Solution
 
 configure_cpu_devices()  # before JAX starts its backend (no-op when it already has)
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-from jax import lax  # noqa: E402
 
-GIB = 1024**3
 FINAL_SWEEPS = 2000  # cap on the evaluation of a stable policy
-__all__ = [
-    "FINAL_SWEEPS",
-    "TIE_RTOL",
-    "Operators",
-    "check_memory",
-    "check_memory_for",
-    "estimate_memory",
-    "estimate_memory_for",
-    "memory_limit",
-    "operators",
-    "solve",
-]
-
-
-# ----------------------------------------------------------------------------- sharding
-
-
-def _shard_map():
-    try:
-        from jax import shard_map  # JAX >= 0.6
-
-        return functools.partial(shard_map, check_vma=False)
-    except ImportError:  # pragma: no cover - older JAX
-        from jax.experimental.shard_map import shard_map
-
-        return functools.partial(shard_map, check_rep=False)
-
-
-def device_count(period: int, devices: int | None = None) -> int:
-    """Devices a solve of period T uses: ``devices`` (default all: every process's, after
-    :func:`gpijax.devices.start_processes`), at most T."""
-    every = len(jax.devices())
-    n = every if devices is None else int(devices)
-    if n < 1:
-        raise GpijaxError(f"devices must be at least 1, got {devices}")
-    if jax.process_count() > 1 and n < every:
-        raise GpijaxError(
-            f"--devices {n}: a multi-process solve uses every device ({every}); leave it out"
-        )
-    return min(n, every, period)
-
-
-def _cpu_devices_missed() -> bool:
-    """True when JAX runs fewer CPU devices than cores and nobody asked for that."""
-    import os
-
-    asked = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
-    asked = asked or bool(os.environ.get("GPIJAX_CPU_DEVICES", "").strip())
-    return not asked and len(jax.local_devices()) < cpu_device_count()
-
-
-class Operators:
-    """The jitted improvement and evaluation of one kernel shape, period and device count.
-
-    The period T is padded to ``n_dev * block`` slices (``block = ceil(T / n_dev)``); padded
-    slices hold zero rows, are left out of every statistic, and the last real slice reads
-    slice 0 (sent by device 0) instead of its padded neighbour.
-    """
-
-    def __init__(self, shape: KernelShape, period: int, n_dev: int):
-        from jax.sharding import Mesh, NamedSharding
-        from jax.sharding import PartitionSpec as P
-
-        self.shape, self.period, self.n_dev = shape, period, n_dev
-        self.block = -(-period // n_dev)
-        self.padded = self.block * n_dev
-        T, Tb = period, self.block
-        mesh = Mesh(np.array(jax.devices()[:n_dev]), ("time",))
-        self.mesh = mesh
-        T_ = P("time")
-        self._data_spec = lambda data: jax.tree_util.tree_map(lambda _: T_, data)._replace(lu=P())
-        self._named = lambda spec: jax.tree_util.tree_map(
-            lambda s: NamedSharding(mesh, s), spec, is_leaf=lambda s: isinstance(s, P)
-        )
-        self.value_sharding = NamedSharding(mesh, T_)
-        perm = [(i, (i - 1) % n_dev) for i in range(n_dev)]
-        last_dev, last_i = divmod(T - 1, Tb)  # where the last real slice lives
-
-        def valid():
-            """Which slices of this device's block are real (not padding)."""
-            me = lax.axis_index("time")
-            return (me * Tb + jnp.arange(Tb)) < T
-
-        def successor(Vb):
-            """Each slice's successor V_{t+1}: the next slice, across devices by a halo."""
-            if n_dev == 1:
-                return jnp.roll(Vb, -1, axis=0)
-            nxt = lax.ppermute(Vb[:1], "time", perm=perm)
-            out = jnp.concatenate([Vb[1:], nxt], axis=0)
-            if self.padded == T:
-                return out
-            first = Vb[:1] if last_dev == 0 else lax.ppermute(Vb[:1], "time", [(0, last_dev)])
-            hit = (lax.axis_index("time") == last_dev) & (jnp.arange(Tb) == last_i)
-            return jnp.where(hit[:, None, None, None], first, out)
-
-        def vmax(x):
-            return lax.pmax(jnp.max(jnp.where(valid()[:, None, None, None], x, 0.0)), "time")
-
-        def improve_local(data, V, policy, tie):
-            tie_abs = tie * jnp.maximum(1.0, vmax(jnp.abs(V)))  # ties relative to the value scale
-            TV, pol = improve_block(data, successor(V), policy, shape, tie_abs)
-            changed = jnp.sum(jnp.where(valid()[:, None, None, None], pol != policy, False))
-            stats = jnp.stack(
-                [
-                    vmax(jnp.abs(TV - V)),
-                    vmax(jnp.abs(TV)),
-                    lax.psum(changed.astype(jnp.float32), "time"),
-                ]
-            )
-            return TV, pol, stats
-
-        def evaluate_local(data, V, policy, max_sweeps, tol):
-            lpi = policy_cost(data, policy, shape)  # loop-invariant
-
-            def cond(c):
-                n, _, delta = c
-                return (n < max_sweeps) & (delta >= tol)
-
-            def body(c):
-                n, Vb, _ = c
-                Vn = evaluate_block(data, successor(Vb), policy, lpi, shape)
-                return n + 1, Vn, vmax(jnp.abs(Vn - Vb))
-
-            n, Vb, delta = lax.while_loop(cond, body, (0, V, jnp.float32(jnp.inf)))
-            return Vb, n, delta
-
-        smap = _shard_map()
-        self._improve = jax.jit(
-            lambda data, V, pol, tie: smap(
-                improve_local,
-                mesh=mesh,
-                in_specs=(self._data_spec(data), T_, T_, P()),
-                out_specs=(T_, T_, P()),
-            )(data, V, pol, tie)
-        )
-        self._evaluate = jax.jit(
-            lambda data, V, pol, n, tol: smap(
-                evaluate_local,
-                mesh=mesh,
-                in_specs=(self._data_spec(data), T_, T_, P(), P()),
-                out_specs=(T_, P(), P()),
-            )(data, V, pol, n, tol)
-        )
-
-    def pad(self, x: np.ndarray) -> np.ndarray:
-        """``x`` with its leading (time) axis zero-padded to ``padded`` slices."""
-        extra = self.padded - x.shape[0]
-        return x if extra == 0 else np.pad(x, [(0, extra)] + [(0, 0)] * (x.ndim - 1))
-
-    def _global(self, host: np.ndarray, sharding):
-        """A device array from a host array every process holds (each places its own shards)."""
-        return jax.make_array_from_callback(host.shape, sharding, lambda idx: host[idx])
-
-    def put(self, data):
-        """Place :class:`KernelData` (NumPy) on the devices, padded and sharded along time."""
-        padded = jax.tree_util.tree_map(self.pad, data._replace(lu=None))._replace(lu=data.lu)
-        shardings = self._named(self._data_spec(padded))
-        return jax.tree_util.tree_map(self._global, padded, shardings)
-
-    def put_values(self, x: np.ndarray):
-        """A value-shaped ``(T, NTH, NX, NY)`` array, padded and sharded along time."""
-        return self._global(self.pad(np.asarray(x)), self.value_sharding)
-
-    def take_values(self, x) -> np.ndarray:
-        """The real slices of a padded device array, as NumPy (gathered from every process)."""
-        if not x.is_fully_addressable:
-            from jax.experimental import multihost_utils
-
-            x = multihost_utils.process_allgather(x, tiled=True)
-        return np.asarray(x)[: self.period]
-
-    def improve(self, data, V, policy, tie: float = TIE_RTOL):
-        """``(T V, greedy policy, [‖T V − V‖∞, ‖T V‖∞, changed count])``; the previous action is
-        kept where its value is within ``tie · max(1, ‖V‖∞)`` of the minimum."""
-        return self._improve(data, V, policy, jnp.float32(tie))
-
-    def evaluate(self, data, V, policy, max_sweeps: int, tol: float):
-        """Up to ``max_sweeps`` sweeps of ``V ← ℓ_π + γ P_π V``; stop when one moves V < tol."""
-        return self._evaluate(data, V, policy, jnp.int32(max_sweeps), jnp.float32(tol))
-
-
-@functools.lru_cache(maxsize=16)
-def operators(shape: KernelShape, period: int, n_dev: int = 1) -> Operators:
-    """The :class:`Operators` of a kernel shape and period (cached: solves reuse compiled code)."""
-    return Operators(shape, period, n_dev)
-
-
-# ----------------------------------------------------------------------------- memory
-
-
-def _estimate(T: int, nx: int, ny: int, nth: int, nv: int, nw: int, K1: int) -> int:
-    """Peak bytes of a solve, from its sizes alone (nothing allocated)."""
-    n_states = T * nx * ny * nth
-    values = 12 * n_states * 4  # V, T V, policies, ℓ, tiled successors, the MDP's float64 cost
-    data = kernel_bytes((T, nx, ny, nth), nv, nw, K1)
-    host = 3 * data // 2  # the float64 rows the kernel data is cast from (transient)
-    nwp = -(-nw // LANES) * LANES
-    per_slice = nx * ny * nth * (3 * nwp + 8 * K1 * K1) * 4  # one evaluation slice
-    base = 450 * 1024**2  # JAX runtime and compiled code
-    return int(values + data + host + per_slice + base)
-
-
-def _sizes(mdp: DiscreteMDP) -> tuple[int, ...]:
-    g = mdp.grid
-    K1 = max(ax.width for ax in mdp.axes)
-    return (g.period, g.nx, g.ny, g.nth, len(mdp.v), len(mdp.w), K1)
-
-
-def estimate_memory(mdp: DiscreteMDP) -> int:
-    """Estimated peak bytes of solving ``mdp``: value arrays, kernel data, temporaries."""
-    return _estimate(*_sizes(mdp))
-
-
-def estimate_memory_for(scenario: Scenario, settings: SolverSettings) -> int:
-    """:func:`estimate_memory` of the MDP that ``(scenario, settings)`` would build, allocating nothing."""
-    g = error_grid(scenario, settings)
-    axes = build_axes(scenario, settings, g)
-    K1 = max(ax.width for ax in axes)
-    return _estimate(g.period, g.nx, g.ny, g.nth, *settings.controls, K1)
-
-
-def available_memory() -> int:
-    """Bytes available on this machine (``MemAvailable``; a conservative 4 GiB if unknown)."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return 4 * GIB
-
-
-def device_memory() -> int | None:
-    """Free bytes on the first accelerator (``memory_stats``), or None on CPU / when unknown."""
-    dev = jax.local_devices()[0]
-    if dev.platform == "cpu":
-        return None
-    try:
-        stats = dev.memory_stats() or {}
-        return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))
-    except (KeyError, TypeError, ValueError, RuntimeError):
-        return None
-
-
-def memory_limit(max_memory_gib: float | None = None) -> float:
-    """The limit in bytes: ``max_memory_gib`` (a positive finite number), else the available
-    memory (host memory; on an accelerator, the device's free memory times the devices used)."""
-    if max_memory_gib is None:
-        dev = device_memory()
-        if dev is not None:
-            return float(dev * len(jax.local_devices()))
-        return float(available_memory())
-    if isinstance(max_memory_gib, bool) or not isinstance(max_memory_gib, (int, float)):
-        raise GpijaxError(f"--max-memory must be a number of GiB, got {max_memory_gib!r}")
-    if not (math.isfinite(max_memory_gib) and max_memory_gib > 0):
-        raise GpijaxError(f"--max-memory must be a positive number of GiB, got {max_memory_gib}")
-    return float(max_memory_gib) * GIB
-
-
-def _refuse(need: int, limit: float, nx, ny, nth, T, nv, nw) -> None:
-    if need > limit:
-        raise LimitError(
-            f"estimated peak memory {need / GIB:.1f} GiB for {nx}x{ny}x{nth} x T={T} "
-            f"with {nv}x{nw} controls exceeds the limit of {limit / GIB:.1f} GiB; "
-            "lower --res or --controls, or raise --max-memory"
-        )
-
-
-def check_memory(mdp: DiscreteMDP, max_memory_gib: float | None = None) -> int:
-    """Raise :class:`GpijaxError` if the estimated peak exceeds the limit; return the estimate."""
-    limit = memory_limit(max_memory_gib)
-    need = estimate_memory(mdp)
-    g = mdp.grid
-    _refuse(need, limit, g.nx, g.ny, g.nth, g.period, len(mdp.v), len(mdp.w))
-    return need
-
-
-def check_memory_for(
-    scenario: Scenario, settings: SolverSettings, max_memory_gib: float | None = None
-) -> int:
-    """:func:`check_memory` before anything is allocated (from the scenario and settings alone)."""
-    limit = memory_limit(max_memory_gib)
-    need = estimate_memory_for(scenario, settings)
-    _refuse(need, limit, *settings.res, scenario.period, *settings.controls)
-    return need
-
-
-# ----------------------------------------------------------------------------- solve
+__all__ = ["FINAL_SWEEPS", "solve"]
 
 
 class _Progress:
+    """The progress lines of a solve: header, one line per improvement with a bar, summary."""
+
     def __init__(self, callback: Progress | None, tol: float, max_iter: int):
         self.callback, self.tol, self.max_iter = callback, tol, max_iter
         self.first = None
@@ -376,6 +74,49 @@ class _Progress:
         frac = float(min(max(frac, 0.0), 1.0))
         n = int(round(20 * frac))
         return "[" + "#" * n + "." * (20 - n) + f"] {100 * frac:3.0f}%"
+
+    def header(
+        self,
+        mdp: DiscreteMDP,
+        settings: SolverSettings,
+        need: int,
+        n_dev: int,
+        devices: int | None,
+        warm: str,
+    ) -> None:
+        """What is solved, on what (``devices``: as asked; ``warm``: the warm start's note)."""
+        g = mdp.grid
+        backend = jax.default_backend()
+        self.line(
+            f"gpijax solve: {g.nx}x{g.ny}x{g.nth} x T={g.period} = {g.n_states:,} states, "
+            f"{mdp.n_controls} controls, {g.n_states * mdp.n_controls / 1e6:.0f} M pairs, "
+            f"K={mdp.K} ({settings.transition}), est. peak {need / GIB:.2f} GiB, "
+            f"{n_dev} {backend} device{'s' if n_dev > 1 else ''}"
+            + (
+                " (JAX was started before gpijax could ask for one CPU device per core: import"
+                " gpijax.solver first or set XLA_FLAGS=--xla_force_host_platform_device_count=N)"
+                if backend == "cpu" and devices is None and cpu_devices_missed()
+                else ""
+            )
+            + warm
+        )
+
+    def iteration(self, rec: dict) -> None:
+        """One improvement's line (``rec``: its record in ``Solution.history``)."""
+        it, rel = rec["iteration"], rec["relative_residual"]
+        self.line(
+            f"  iter {it:3d}  residual {rec['residual']:10.4g} (rel {rel:8.2e})  "
+            f"changed {100 * rec['changed']:6.2f}%  "
+            f"eval {rec['eval_sweeps']:4d} sweeps  {rec['elapsed_s']:7.1f} s  {self.bar(it, rel)}"
+        )
+
+    def summary(self, converged: bool, history: list[dict], total_s: float, clamped: float) -> None:
+        """The last line: how the loop ended, its work and the share of clamped pairs."""
+        self.line(
+            f"  {'converged' if converged else 'stopped at max_iter'} after {len(history)} improvements, "
+            f"{sum(h['eval_sweeps'] for h in history)} evaluation sweeps, {total_s:.1f} s; "
+            f"{100 * clamped:.2f}% of pairs clamped at the grid edge"
+        )
 
 
 def _initial(name: str, x, g, n_controls: int) -> np.ndarray | None:
@@ -410,6 +151,110 @@ def _warm_note(V0, pol0) -> str:
     """The header's note of a warm start (empty for a cold solve)."""
     parts = [n for n, x in (("value", V0), ("policy", pol0)) if x is not None]
     return f", warm start ({' and '.join(parts)})" if parts else ""
+
+
+def _discretize(
+    problem: Scenario | DiscreteMDP,
+    settings: SolverSettings | None,
+    scenario: Scenario | None,
+    max_memory_gib: float | None,
+) -> tuple[DiscreteMDP, SolverSettings, Scenario | None, int]:
+    """``(mdp, settings, scenario, estimated peak bytes)`` of a solve, the memory checked first
+    (a scenario is discretized only after the check)."""
+    settings = SolverSettings() if settings is None else settings
+    if isinstance(problem, DiscreteMDP):
+        return problem, settings, scenario, check_memory(problem, max_memory_gib)
+    need = check_memory_for(problem, settings, max_memory_gib)  # before any allocation
+    return build_mdp(problem, settings), settings, problem, need
+
+
+class _Iteration:
+    """The state of the loop on the devices (operators, kernel data, V, policy) and its step."""
+
+    def __init__(self, mdp: DiscreteMDP, settings: SolverSettings, n_dev: int, V0, pol0):
+        g = mdp.grid
+        t0 = time.perf_counter()
+        host_data, shape = kernel_data(mdp)
+        self.clamped = clamped_pairs(mdp) / (g.n_states * mdp.n_controls)
+        self.ops = operators(shape, g.period, n_dev)
+        self.data = self.ops.put(host_data)
+        del host_data
+        self.setup_s = time.perf_counter() - t0
+        inner = (g.period, g.nth, g.nx, g.ny)
+        self.V = self.ops.put_values(np.zeros(inner, np.float32) if V0 is None else V0)
+        self.policy = self.ops.put_values(np.full(inner, -1, np.int32) if pol0 is None else pol0)
+        self.settings, self.gamma, self.n_states = settings, mdp.gamma, g.n_states
+        self.final_sweeps = FINAL_SWEEPS if settings.eval_sweeps > 0 else 0
+        self.converged = False
+
+    def step(self, it: int) -> dict:
+        """Improvement ``it``, then the evaluation of its policy; the iteration's record (without
+        ``elapsed_s``). Sets :attr:`converged` when the stopping rule is met."""
+        st = self.settings
+        t0 = time.perf_counter()
+        # controls within TIE_RTOL of the value scale are ties (float32 resolves ~1e-7 of it):
+        # relative to each state's own value, a few low-value states kept switching between
+        # near-equal controls as V settled and held off the stable-policy test (measured at
+        # 41x41x80: 35 improvements instead of 22). A looser tie (the tolerance itself) stalls
+        # the residual at the tolerance: kept actions then cost up to the tie gap.
+        TV, new_policy, stats = self.ops.improve(self.data, self.V, self.policy, TIE_RTOL)
+        residual, norm, n_changed = (float(x) for x in np.asarray(stats))
+        t_imp = time.perf_counter() - t0
+        scale = max(1.0, norm)
+        rel = residual / scale
+        changed = n_changed / self.n_states
+        self.policy, self.V = new_policy, TV
+        del TV, new_policy
+        rec = {
+            "iteration": it,
+            "residual": residual,
+            "relative_residual": rel,
+            "changed": changed,
+            "improve_s": t_imp,
+        }
+        self.converged = changed == 0.0 and rel < st.tol
+        sweeps = 0 if self.converged else (st.eval_sweeps if changed > 0.0 else self.final_sweeps)
+        if sweeps > 0:
+            eval_tol = st.tol * scale * (1.0 - self.gamma) / (2.0 * self.gamma)
+            t1 = time.perf_counter()
+            self.V, n_sw, delta = self.ops.evaluate(
+                self.data, self.V, self.policy, sweeps, eval_tol
+            )
+            n_sw, delta = int(n_sw), float(delta)
+            rec.update(eval_sweeps=n_sw, eval_delta=delta, evaluate_s=time.perf_counter() - t1)
+        else:
+            rec.update(eval_sweeps=0, eval_delta=0.0, evaluate_s=0.0)
+        return rec
+
+    def result(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(value, policy)`` as NumPy in the layout ``(T, NX, NY, NTH)`` of :class:`Solution`."""
+        value = np.ascontiguousarray(np.transpose(self.ops.take_values(self.V), (0, 2, 3, 1)))
+        pol = np.ascontiguousarray(np.transpose(self.ops.take_values(self.policy), (0, 2, 3, 1)))
+        return value, pol
+
+
+def _iterate(
+    loop: _Iteration,
+    max_iter: int,
+    t_start: float,
+    prog: _Progress,
+    callback: Callable[[dict], None] | None,
+) -> tuple[list[dict], dict]:
+    """Run ``loop`` until it converges or ``max_iter``: the history and the phase timings."""
+    timings = {"setup": loop.setup_s, "improve": 0.0, "evaluate": 0.0}
+    history: list[dict] = []
+    for it in range(1, max_iter + 1):
+        rec = loop.step(it)
+        timings["improve"] += rec["improve_s"]
+        timings["evaluate"] += rec["evaluate_s"]
+        rec["elapsed_s"] = time.perf_counter() - t_start
+        history.append(rec)
+        if callback is not None:
+            callback(dict(rec))
+        prog.iteration(rec)
+        if loop.converged:
+            break
+    return history, timings
 
 
 def solve(
@@ -452,113 +297,36 @@ def solve(
 
     Returns:
         :class:`~gpijax.solution.Solution`, carrying ``scenario`` and ``settings``.
+
+    Raises:
+        LimitError: the estimated peak memory exceeds the limit (checked before a scenario is
+            discretized).
+        GpijaxError: bad warm-start arrays or ``devices``.
     """
-    settings = SolverSettings() if settings is None else settings
     t_start = time.perf_counter()
-    if isinstance(problem, DiscreteMDP):
-        mdp = problem
-        need = check_memory(mdp, max_memory_gib)
-    else:
-        scenario = problem
-        need = check_memory_for(scenario, settings, max_memory_gib)  # before any allocation
-        mdp = build_mdp(scenario, settings)
+    mdp, settings, scenario, need = _discretize(problem, settings, scenario, max_memory_gib)
     g = mdp.grid
     V0 = _initial("initial_value", initial_value, g, mdp.n_controls)
     pol0 = _initial("initial_policy", initial_policy, g, mdp.n_controls)
     n_dev = device_count(g.period, devices)
     prog = _Progress(progress_callback(progress, verbose), settings.tol, settings.max_iter)
-    backend = jax.default_backend()
-    prog.line(
-        f"gpijax solve: {g.nx}x{g.ny}x{g.nth} x T={g.period} = {g.n_states:,} states, "
-        f"{mdp.n_controls} controls, {g.n_states * mdp.n_controls / 1e6:.0f} M pairs, "
-        f"K={mdp.K} ({settings.transition}), est. peak {need / GIB:.2f} GiB, "
-        f"{n_dev} {backend} device{'s' if n_dev > 1 else ''}"
-        + (
-            " (JAX was started before gpijax could ask for one CPU device per core: import"
-            " gpijax.solver first or set XLA_FLAGS=--xla_force_host_platform_device_count=N)"
-            if backend == "cpu" and devices is None and _cpu_devices_missed()
-            else ""
-        )
-        + _warm_note(V0, pol0)
-    )
-    t0 = time.perf_counter()
-    host_data, shape = kernel_data(mdp)
-    clamped = clamped_pairs(mdp) / (g.n_states * mdp.n_controls)
-    ops = operators(shape, g.period, n_dev)
-    data = ops.put(host_data)
-    del host_data
-    t_setup = time.perf_counter() - t0
-    inner = (g.period, g.nth, g.nx, g.ny)
-    V = ops.put_values(np.zeros(inner, np.float32) if V0 is None else V0)
-    policy = ops.put_values(np.full(inner, -1, np.int32) if pol0 is None else pol0)
+    prog.header(mdp, settings, need, n_dev, devices, _warm_note(V0, pol0))
+    loop = _Iteration(mdp, settings, n_dev, V0, pol0)
     del V0, pol0
-    timings = {"setup": t_setup, "improve": 0.0, "evaluate": 0.0}
-    history: list[dict] = []
-    converged = False
-    gamma = mdp.gamma
-    final_sweeps = FINAL_SWEEPS if settings.eval_sweeps > 0 else 0
-    for it in range(1, settings.max_iter + 1):
-        t0 = time.perf_counter()
-        # controls within TIE_RTOL of the value scale are ties (float32 resolves ~1e-7 of it):
-        # relative to each state's own value, a few low-value states kept switching between
-        # near-equal controls as V settled and held off the stable-policy test (measured at
-        # 41x41x80: 35 improvements instead of 22). A looser tie (the tolerance itself) stalls
-        # the residual at the tolerance: kept actions then cost up to the tie gap.
-        TV, new_policy, stats = ops.improve(data, V, policy, TIE_RTOL)
-        residual, norm, n_changed = (float(x) for x in np.asarray(stats))
-        t_imp = time.perf_counter() - t0
-        scale = max(1.0, norm)
-        rel = residual / scale
-        changed = n_changed / g.n_states
-        policy, V = new_policy, TV
-        timings["improve"] += t_imp
-        rec = {
-            "iteration": it,
-            "residual": residual,
-            "relative_residual": rel,
-            "changed": changed,
-            "improve_s": t_imp,
-        }
-        converged = changed == 0.0 and rel < settings.tol
-        sweeps = 0 if converged else (settings.eval_sweeps if changed > 0.0 else final_sweeps)
-        if sweeps > 0:
-            eval_tol = settings.tol * scale * (1.0 - gamma) / (2.0 * gamma)
-            t1 = time.perf_counter()
-            V, n_sw, delta = ops.evaluate(data, V, policy, sweeps, eval_tol)
-            n_sw, delta = int(n_sw), float(delta)
-            t_ev = time.perf_counter() - t1
-            timings["evaluate"] += t_ev
-            rec.update(eval_sweeps=n_sw, eval_delta=delta, evaluate_s=t_ev)
-        else:
-            rec.update(eval_sweeps=0, eval_delta=0.0, evaluate_s=0.0)
-        rec["elapsed_s"] = time.perf_counter() - t_start
-        history.append(rec)
-        if callback is not None:
-            callback(dict(rec))
-        prog.line(
-            f"  iter {it:3d}  residual {residual:10.4g} (rel {rel:8.2e})  changed {100 * changed:6.2f}%  "
-            f"eval {rec['eval_sweeps']:4d} sweeps  {rec['elapsed_s']:7.1f} s  {prog.bar(it, rel)}"
-        )
-        if converged:
-            break
-    value = np.ascontiguousarray(np.transpose(ops.take_values(V), (0, 2, 3, 1)))
-    pol = np.ascontiguousarray(np.transpose(ops.take_values(policy), (0, 2, 3, 1)))
+    history, timings = _iterate(loop, settings.max_iter, t_start, prog, callback)
+    value, pol = loop.result()
     timings["total"] = time.perf_counter() - t_start
     if history:
         # the first improvement includes compilation; report it apart
         timings["first_improve_s"] = history[0]["improve_s"]
-    prog.line(
-        f"  {'converged' if converged else 'stopped at max_iter'} after {len(history)} improvements, "
-        f"{sum(h['eval_sweeps'] for h in history)} evaluation sweeps, {timings['total']:.1f} s; "
-        f"{100 * clamped:.2f}% of pairs clamped at the grid edge"
-    )
+    prog.summary(loop.converged, history, timings["total"], loop.clamped)
     return Solution(
         policy=pol,
         value=value,
         mdp=mdp,
         history=history,
-        converged=converged,
-        clamped_fraction=clamped,
+        converged=loop.converged,
+        clamped_fraction=loop.clamped,
         timings=timings,
         scenario=scenario,
         settings=settings,

@@ -183,7 +183,7 @@ def test_library_settings_refuse_nonsense():
     for kw in ({"tol": float("inf")}, {"tol": float("nan")}, {"extent": float("nan")}):
         with pytest.raises(GpijaxError):
             SolverSettings(**kw)
-    from gpijax.solver import memory_limit
+    from gpijax.memory import memory_limit
 
     for v in (float("nan"), -1.0, 0.0, float("inf")):
         with pytest.raises(GpijaxError, match="--max-memory"):
@@ -493,7 +493,7 @@ def test_export_size_checked_before_allocation(capsys, tmp_path, monkeypatch):
 def test_limits_are_limit_errors(tiny):
     with pytest.raises(LimitError):
         SolverSettings(controls=(200, 200))
-    from gpijax.solver import check_memory_for
+    from gpijax.memory import check_memory_for
 
     with pytest.raises(LimitError):
         check_memory_for(tiny, SolverSettings(res=(999, 999, 999)), max_memory_gib=1.0)

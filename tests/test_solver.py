@@ -6,14 +6,15 @@ import pytest
 from gpijax.errors import GpijaxError
 from gpijax.mdp import build_mdp
 from gpijax.mdp_export import mdp_arrays
+from gpijax.memory import check_memory, estimate_memory
 from gpijax.settings import SolverSettings
-from gpijax.solver import check_memory, estimate_memory, solve
+from gpijax.solver import solve
 
 
 def improve_once(mdp, V, old=None):
     """One improvement sweep through the solver's operators, in the file layout (T, NX, NY, NTH)."""
     from gpijax.kernels import kernel_data
-    from gpijax.solver import operators
+    from gpijax.sharding import operators
 
     data, shape = kernel_data(mdp)
     ops = operators(shape, mdp.grid.period, 1)
