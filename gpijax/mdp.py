@@ -26,7 +26,7 @@ Noise-free means (seed eq. 5-6) from node ``(x, y, θ)`` at time t under ``(v, �
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -48,6 +48,9 @@ class DiscreteMDP:
         stage_control: ``(NV, NW)`` control part ``uᵀ R u``.
         gamma, dt: discount and time step.
         axes: :class:`AxisSpec` for x, y, θ (noise and transition model per axis).
+        settings: the :class:`~gpijax.settings.SolverSettings` it was built with (what
+            :func:`gpijax.solver.solve` of this MDP records by default; ``None`` for an MDP
+            built by hand).
     """
 
     grid: ErrorGrid
@@ -59,6 +62,7 @@ class DiscreteMDP:
     gamma: float
     dt: float
     axes: tuple[AxisSpec, AxisSpec, AxisSpec]
+    settings: SolverSettings | None = field(default=None, compare=False)
 
     @property
     def n_controls(self) -> int:
@@ -126,4 +130,5 @@ def build_mdp(scenario: Scenario, settings: SolverSettings) -> DiscreteMDP:
         gamma=float(c.gamma),
         dt=float(rb.dt),
         axes=axes,
+        settings=settings,
     )

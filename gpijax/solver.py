@@ -159,11 +159,21 @@ def _discretize(
     scenario: Scenario | None,
     max_memory_gib: float | None,
 ) -> tuple[DiscreteMDP, SolverSettings, Scenario | None, int]:
-    """``(mdp, settings, scenario, estimated peak bytes)`` of a solve, the memory checked first
-    (a scenario is discretized only after the check)."""
-    settings = SolverSettings() if settings is None else settings
+    """``(mdp, settings, scenario, estimated peak bytes)`` of a solve, the memory checked first.
+
+    A scenario is discretized only after the check; an MDP's settings default to those it was
+    built with (:attr:`DiscreteMDP.settings <gpijax.mdp.DiscreteMDP.settings>`).
+    """
     if isinstance(problem, DiscreteMDP):
+        if settings is None:
+            settings = problem.settings
+        if settings is None:
+            raise GpijaxError(
+                "solve: this DiscreteMDP does not carry the settings it was built with "
+                "(build it with build_mdp, or pass settings)"
+            )
         return problem, settings, scenario, check_memory(problem, max_memory_gib)
+    settings = SolverSettings() if settings is None else settings
     need = check_memory_for(problem, settings, max_memory_gib)  # before any allocation
     return build_mdp(problem, settings), settings, problem, need
 
@@ -280,7 +290,8 @@ def solve(
         problem: a :class:`~gpijax.scenario.Scenario` (discretized here, after the memory check)
             or an already built :class:`~gpijax.mdp.DiscreteMDP`.
         settings: grid, controls, transition model and stopping rule (default
-            ``SolverSettings()``; for an MDP, the settings it was built with).
+            ``SolverSettings()``; for an MDP, the settings it was built with,
+            :attr:`DiscreteMDP.settings <gpijax.mdp.DiscreteMDP.settings>`).
         verbose: shorthand for ``progress=print_progress`` (the lines to stderr).
         max_memory_gib: refuse when the estimated peak exceeds this (default: available memory).
         progress: called with each progress line.
@@ -301,7 +312,8 @@ def solve(
     Raises:
         LimitError: the estimated peak memory exceeds the limit (checked before a scenario is
             discretized).
-        GpijaxError: bad warm-start arrays or ``devices``.
+        GpijaxError: bad warm-start arrays or ``devices``, or an MDP that carries no settings
+            while none are given.
     """
     t_start = time.perf_counter()
     mdp, settings, scenario, need = _discretize(problem, settings, scenario, max_memory_gib)

@@ -128,6 +128,23 @@ def test_solve_takes_the_discretized_problem_and_reports_through_a_callback(tiny
     assert sol.mdp is mdp and sol.scenario == tiny_scenario
 
 
+def test_solve_of_an_mdp_records_the_settings_it_was_built_with(tiny_scenario):
+    """Without ``settings``, a solve of a built MDP takes (and records) the MDP's own settings,
+    not ``SolverSettings()``; an MDP that carries none asks for them."""
+    import dataclasses
+
+    settings = SolverSettings(**TINY)
+    mdp = build_mdp(tiny_scenario, settings)
+    assert mdp.settings == settings
+    sol = solve(mdp, scenario=tiny_scenario)
+    ref = solve(tiny_scenario, settings)
+    assert sol.settings == settings != SolverSettings()
+    assert sol.content_hash == ref.content_hash
+    assert [h["eval_sweeps"] for h in sol.history] == [h["eval_sweeps"] for h in ref.history]
+    with pytest.raises(GpijaxError, match="does not carry the settings it was built with"):
+        solve(dataclasses.replace(mdp, settings=None))
+
+
 def test_many_speeds_loop_over_blocks_and_match_exact_pi(tiny_scenario, assert_matches_exact):
     """25 speeds (more than the period, and more than two unrolled blocks of 12): the
     improvement loops over blocks of speeds and still finds the exact solution."""
