@@ -27,6 +27,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .devices import is_main_process
 from .errors import OutputError, PolicyFileError
@@ -36,6 +37,9 @@ from .policy_file import PolicyTable, load_policy, table_from_solution, write_po
 from .progress import log, progress_callback, report
 from .scenario import Scenario
 from .settings import SolverSettings
+
+if TYPE_CHECKING:
+    from .solution import Solution
 
 
 def cache_dir() -> Path:
@@ -123,6 +127,81 @@ def _entry_lock(entry: Path, say: Callable[[str], None]) -> Iterator[bool]:
         yield held
 
 
+class _Entry:
+    """The cache entry of one problem: its path and content hash, loaded or solved and written."""
+
+    def __init__(self, scenario: Scenario, settings: SolverSettings, progress):
+        self.scenario, self.settings, self.progress = scenario, settings, progress
+        self.t0 = time.perf_counter()
+        self.path = cache_path(scenario, settings)
+        self.key = content_hash(scenario, settings)
+
+    def say(self, line: str) -> None:
+        report(self.progress, line)
+
+    def load(self) -> PolicyTable | None:
+        """The entry, validated against the problem; ``None`` (and a line) if it is invalid."""
+        try:
+            found = load_policy(
+                self.path, scenario=self.scenario, expected_hash=self.key, settings=self.settings
+            )
+        except PolicyFileError as exc:
+            self.say(f"cache entry invalid, re-solving: {exc}")
+            return None
+        self.say(f"cache hit: {self.path} ({time.perf_counter() - self.t0:.2f} s)")
+        return found
+
+    def fill(
+        self, seen, force: bool, max_memory_gib: float | None, devices: int | None
+    ) -> tuple[PolicyTable, Solution | None, Path | None]:
+        """Under the entry's lock: the entry another process wrote meanwhile (unless ``force``),
+        else a solve, written to the entry (by process 0 of a multi-process solve).
+
+        Args:
+            seen: the entry's :func:`_stamp` before the lock (``None``: there was none).
+
+        Returns:
+            ``(table, solution or None when loaded, the entry or None when it was not written)``.
+        """
+        from .solver import solve  # JAX is imported only when a solve is needed
+
+        with _entry_lock(self.path, self.say):
+            # checked again under the lock: another process may have solved it meanwhile
+            if not force and self.path.is_file() and _stamp(self.path) != seen:
+                table = self.load()
+                if table is not None:
+                    return table, None, self.path
+            solution = solve(
+                self.scenario,
+                self.settings,
+                max_memory_gib=max_memory_gib,
+                progress=self.progress,
+                devices=devices,
+            )
+            table = table_from_solution(solution)
+            if not is_main_process():  # a multi-process solve: process 0 writes the files
+                return table, solution, None
+            try:
+                write_policy(self.path, solution)
+            except OutputError as exc:
+                log.warning(f"policy not cached ({exc}); serving it from memory")
+                return table, solution, None
+            return table, solution, self.path
+
+
+def _write_out(out: str | Path, solution: Solution | None, entry: Path) -> None:
+    """Write the policy to ``out`` (atomically): the solution, else a copy of the cache entry."""
+    if solution is not None:
+        write_policy(out, solution)
+        return
+    import shutil
+
+    from .fileio import atomic_path
+
+    with atomic_path(out, suffix=".h5") as tmp:
+        shutil.copyfile(entry, tmp)
+
+
 def solve_cached(
     scenario: Scenario,
     settings: SolverSettings | None = None,
@@ -147,61 +226,16 @@ def solve_cached(
         OutputError: ``out`` cannot be written (the cache, if written, still holds the solve).
     """
     settings = SolverSettings() if settings is None else settings
-    progress = progress_callback(progress, verbose)
-
-    def say(line: str) -> None:
-        report(progress, line)
-
-    t0 = time.perf_counter()
-    path = cache_path(scenario, settings)
-    key = content_hash(scenario, settings)
-    solution = None
-
-    def hit() -> PolicyTable | None:
-        try:
-            found = load_policy(path, scenario=scenario, expected_hash=key, settings=settings)
-        except PolicyFileError as exc:
-            say(f"cache entry invalid, re-solving: {exc}")
-            return None
-        say(f"cache hit: {path} ({time.perf_counter() - t0:.2f} s)")
-        return found
-
-    seen = None if force or not path.is_file() else _stamp(path)
-    table = None if seen is None else hit()
-    cached: Path | None = path
+    entry = _Entry(scenario, settings, progress_callback(progress, verbose))
+    seen = None if force or not entry.path.is_file() else _stamp(entry.path)
+    table = None if seen is None else entry.load()
+    solution, cached = None, entry.path
     if table is None:
-        from .solver import solve  # JAX is imported only when a solve is needed
-
-        with _entry_lock(path, say):
-            # checked again under the lock: another process may have solved it meanwhile
-            if not force and path.is_file() and _stamp(path) != seen:
-                table = hit()
-            if table is None:
-                solution = solve(
-                    scenario,
-                    settings,
-                    max_memory_gib=max_memory_gib,
-                    progress=progress,
-                    devices=devices,
-                )
-                table = table_from_solution(solution)
-                if not is_main_process():  # a multi-process solve: process 0 writes the files
-                    return table, None
-                try:
-                    write_policy(path, solution)
-                except OutputError as exc:
-                    cached = None
-                    log.warning(f"policy not cached ({exc}); serving it from memory")
+        table, solution, cached = entry.fill(seen, force, max_memory_gib, devices)
+        if solution is not None and not is_main_process():
+            return table, None  # process 0 writes the files
     if out is not None:
-        if solution is not None:
-            write_policy(out, solution)
-        else:
-            import shutil
-
-            from .fileio import atomic_path
-
-            with atomic_path(out, suffix=".h5") as tmp:
-                shutil.copyfile(path, tmp)
+        _write_out(out, solution, entry.path)
         if cached is None:
             cached = Path(out)
     return table, cached

@@ -264,75 +264,20 @@ def solve_multilevel(
         >>> sol = solve_multilevel(Scenario(), SolverSettings(res=(41, 41, 80)))  # doctest: +SKIP
         >>> len(sol.history), sol.converged  # doctest: +SKIP
     """
-    from .cache import cache_path, solve_cached
-    from .mdp import error_grid
-    from .solver import solve
-
     settings = SolverSettings() if settings is None else settings
     if warm_policy not in WARM_POLICIES:
         raise GpijaxError(
             f"warm_policy: unknown {warm_policy!r} (choose from {', '.join(WARM_POLICIES)})"
         )
-    res_list = _level_list(levels, tuple(settings.res))
-    tol_c = settings.tol if coarse_tol is None else coarse_tol
-    level_settings = [dataclasses.replace(settings, res=r, tol=tol_c) for r in res_list[:-1]]
-    level_settings.append(settings)
+    level_settings = _level_settings(settings, levels, coarse_tol)
     progress = progress_callback(progress, verbose)
-    n = len(res_list)
+    n = len(level_settings)
     t_all = time.perf_counter()
-
-    start = 0
-    if use_cache:
-        for i in range(n - 2, -1, -1):
-            if cache_path(scenario, level_settings[i]).is_file():
-                start = i
-                break
-    prev = None
-    coarse_s = 0.0
-    solution = None
-    for i in range(start, n):
-        st = level_settings[i]
-        t0 = time.perf_counter()
-        kw = {"max_memory_gib": max_memory_gib, "progress": progress, "devices": devices}
-        if prev is None and use_cache and i < n - 1:
-            hit = cache_path(scenario, st).is_file()
-            result, _ = solve_cached(scenario, st, **kw)
-            source = "cache" if hit else "cold"
-            improvements = 0 if hit else len(json.loads(result.attrs.get("history_json", "[]")))
-            converged = bool(result.attrs.get("converged", True))
-        else:
-            warm = {}
-            if prev is not None:
-                v0, p0 = prolong(prev, error_grid(scenario, st))
-                warm["initial_value"] = v0
-                if warm_policy == "nearest":
-                    warm["initial_policy"] = p0
-            result = solve(scenario, st, **kw, **warm)
-            source = "warm" if prev is not None else "cold"
-            improvements = len(result.history)
-            converged = result.converged
-        seconds = time.perf_counter() - t0
-        rec = {
-            "level": i + 1,
-            "res": "x".join(map(str, st.res)),
-            "source": source,
-            "improvements": improvements,
-            "converged": converged,
-            "seconds": seconds,
-        }
-        report(
-            progress,
-            f"multilevel level {i + 1}/{n} {rec['res']}: {source}"
-            + (f" from {prev.grid.nx}x{prev.grid.ny}x{prev.grid.nth}" if prev is not None else "")
-            + f", {improvements} improvements, {seconds:.1f} s",
-        )
-        if level_callback is not None:
-            level_callback(dict(rec))
-        if i < n - 1:
-            coarse_s += seconds
-            prev = result
-        else:
-            solution = result
+    start = _cached_start(scenario, level_settings) if use_cache else 0
+    kw = {"max_memory_gib": max_memory_gib, "progress": progress, "devices": devices}
+    solution, coarse_s = _run_levels(
+        scenario, level_settings, start, use_cache, warm_policy, kw, level_callback
+    )
     total = time.perf_counter() - t_all
     solution.timings["coarse_levels_s"] = coarse_s
     solution.timings["multilevel_s"] = total
@@ -342,3 +287,109 @@ def solve_multilevel(
         f"{len(solution.history)} improvements, {total:.1f} s ({coarse_s:.1f} s on coarser levels)",
     )
     return solution
+
+
+def _run_levels(
+    scenario: Scenario,
+    level_settings: list[SolverSettings],
+    start: int,
+    use_cache: bool,
+    warm_policy: str,
+    kw: dict,
+    level_callback: Callable[[dict], None] | None,
+) -> tuple:
+    """Solve the levels from ``start`` up, each warm-started from the last (the first through
+    the cache when ``use_cache``): the finest level's solution and the coarser levels' seconds."""
+    n = len(level_settings)
+    prev = None
+    coarse_s = 0.0
+    solution = None
+    for i in range(start, n):
+        st = level_settings[i]
+        t0 = time.perf_counter()
+        if prev is None and use_cache and i < n - 1:
+            result, source, improvements, converged = _coarsest_cached(scenario, st, kw)
+        else:
+            result, source, improvements, converged = _solve_level(
+                scenario, st, prev, warm_policy, kw
+            )
+        seconds = time.perf_counter() - t0
+        rec = {
+            "level": i + 1,
+            "res": "x".join(map(str, st.res)),
+            "source": source,
+            "improvements": improvements,
+            "converged": converged,
+            "seconds": seconds,
+        }
+        _report_level(kw["progress"], rec, n, prev)
+        if level_callback is not None:
+            level_callback(dict(rec))
+        if i < n - 1:
+            coarse_s += seconds
+            prev = result
+        else:
+            solution = result
+    return solution, coarse_s
+
+
+def _level_settings(
+    settings: SolverSettings, levels, coarse_tol: float | None
+) -> list[SolverSettings]:
+    """The settings of every level, coarsest first: ``settings`` with each level's ``res`` (and
+    ``coarse_tol``, default ``settings.tol``), then ``settings`` itself."""
+    res_list = _level_list(levels, tuple(settings.res))
+    tol_c = settings.tol if coarse_tol is None else coarse_tol
+    out = [dataclasses.replace(settings, res=r, tol=tol_c) for r in res_list[:-1]]
+    out.append(settings)
+    return out
+
+
+def _cached_start(scenario: Scenario, level_settings: list[SolverSettings]) -> int:
+    """The index of the finest coarse level in the cache (the levels below it are skipped), else 0."""
+    from .cache import cache_path
+
+    for i in range(len(level_settings) - 2, -1, -1):
+        if cache_path(scenario, level_settings[i]).is_file():
+            return i
+    return 0
+
+
+def _coarsest_cached(scenario: Scenario, st: SolverSettings, kw: dict) -> tuple:
+    """The first level through the cache: ``(table, source, improvements, converged)``,
+    ``source`` ``"cache"`` (a hit: no improvements) or ``"cold"`` (solved and cached)."""
+    from .cache import cache_path, solve_cached
+
+    hit = cache_path(scenario, st).is_file()
+    result, _ = solve_cached(scenario, st, **kw)
+    source = "cache" if hit else "cold"
+    improvements = 0 if hit else len(json.loads(result.attrs.get("history_json", "[]")))
+    converged = bool(result.attrs.get("converged", True))
+    return result, source, improvements, converged
+
+
+def _solve_level(scenario: Scenario, st: SolverSettings, prev, warm_policy: str, kw: dict) -> tuple:
+    """A level solved, warm-started from ``prev`` (the coarser level's solution or table) when
+    there is one: ``(solution, "warm" or "cold", improvements, converged)``."""
+    from .mdp import error_grid
+    from .solver import solve
+
+    warm = {}
+    if prev is not None:
+        v0, p0 = prolong(prev, error_grid(scenario, st))
+        warm["initial_value"] = v0
+        if warm_policy == "nearest":
+            warm["initial_policy"] = p0
+    result = solve(scenario, st, **kw, **warm)
+    source = "warm" if prev is not None else "cold"
+    return result, source, len(result.history), result.converged
+
+
+def _report_level(progress, rec: dict, n: int, prev) -> None:
+    """The progress line of a level (``rec``: its record; ``prev``: the level it started from)."""
+    report(
+        progress,
+        f"multilevel level {rec['level']}/{n} {rec['res']}: {rec['source']}"
+        + (f" from {prev.grid.nx}x{prev.grid.ny}x{prev.grid.nth}" if prev is not None else "")
+        + f", {rec['improvements']} improvements, {rec['seconds']:.1f} s",
+    )
