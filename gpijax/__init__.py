@@ -18,8 +18,9 @@ The public API, importable from the package itself::
 - safety: :data:`CONTACT_PROBABILITY` (the risk budget both controllers size their margins
   from) and :class:`SafetyCheck` (the last-resort check), :mod:`gpijax.safety`.
 
-Only :func:`solve` (and the modules :mod:`gpijax.solver`, :mod:`gpijax.mdp`,
-:mod:`gpijax.transitions`) import JAX, on first use: ``import gpijax`` and the lookup path
+Only :func:`solve` (and the modules :mod:`gpijax.solver`, :mod:`gpijax.sharding`,
+:mod:`gpijax.memory`, :mod:`gpijax.kernels`, :mod:`gpijax.mdp`, :mod:`gpijax.transitions`) import
+JAX, on first use: ``import gpijax`` and the lookup path
 (:func:`load_policy`, :class:`LookupController`, :func:`simulate`) stay JAX-free. Policy files
 (h5py) and plots (matplotlib) are imported on first use too.
 """

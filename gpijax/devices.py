@@ -1,7 +1,7 @@
 """How many devices JAX sees on a CPU-only machine: one per core, so a solve uses every core.
 
 XLA:CPU runs one device's program on one thread pool; splitting the host into one device per
-core and the time axis over them (see :mod:`gpijax.solver`) measured about 3x faster than one
+core and the time axis over them (see :mod:`gpijax.sharding`) measured about 3x faster than one
 device on a 2-core machine (the single device's fused loops use the second core poorly). This
 must be set before JAX starts its backend; :func:`configure_cpu_devices` does so when called
 first and leaves an already started backend (or a user's own setting) alone.

@@ -1,7 +1,7 @@
 r"""The discretized problem: grid, control table, stage costs and transition axes.
 
 Built from a :class:`~gpijax.scenario.Scenario` and :class:`~gpijax.settings.SolverSettings`
-(NumPy only; the JAX kernels in :mod:`gpijax.solver` consume it).
+(NumPy only; the JAX kernels of :mod:`gpijax.kernels`, run by :mod:`gpijax.solver`, consume it).
 
 Stage cost on the grid (seed eq. 13), split as ``ℓ'(t, e, u) = ℓ_s(t, e) + ℓ_u(u)``:
 
