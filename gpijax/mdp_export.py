@@ -20,7 +20,8 @@ import numpy as np
 
 from .errors import LimitError
 from .fileio import atomic_path
-from .scenario import Scenario, dumps_toml
+from .scenario import Scenario
+from .scenario_toml import dumps_toml
 from .settings import SolverSettings
 
 MAX_ENTRIES = 40_000_000  # T * S * U * K above which export is refused
@@ -87,7 +88,8 @@ def export_mdp(
     max_memory_gib: float | None = None,
 ) -> Path:
     """Write the MDP and the solver's solution to ``out`` (atomically)."""
-    from .solver import check_memory_for, solve
+    from .memory import check_memory_for
+    from .solver import solve
 
     check_memory_for(scenario, settings, max_memory_gib)
     arrays = mdp_arrays(scenario, settings)

@@ -6,14 +6,15 @@ import pytest
 from gpijax.errors import GpijaxError
 from gpijax.mdp import build_mdp
 from gpijax.mdp_export import mdp_arrays
+from gpijax.memory import check_memory, estimate_memory
 from gpijax.settings import SolverSettings
-from gpijax.solver import check_memory, estimate_memory, solve
+from gpijax.solver import solve
 
 
 def improve_once(mdp, V, old=None):
     """One improvement sweep through the solver's operators, in the file layout (T, NX, NY, NTH)."""
     from gpijax.kernels import kernel_data
-    from gpijax.solver import operators
+    from gpijax.sharding import operators
 
     data, shape = kernel_data(mdp)
     ops = operators(shape, mdp.grid.period, 1)
@@ -125,6 +126,23 @@ def test_solve_takes_the_discretized_problem_and_reports_through_a_callback(tiny
     np.testing.assert_array_equal(sol.policy, ref.policy)
     np.testing.assert_array_equal(sol.value, ref.value)
     assert sol.mdp is mdp and sol.scenario == tiny_scenario
+
+
+def test_solve_of_an_mdp_records_the_settings_it_was_built_with(tiny_scenario):
+    """Without ``settings``, a solve of a built MDP takes (and records) the MDP's own settings,
+    not ``SolverSettings()``; an MDP that carries none asks for them."""
+    import dataclasses
+
+    settings = SolverSettings(**TINY)
+    mdp = build_mdp(tiny_scenario, settings)
+    assert mdp.settings == settings
+    sol = solve(mdp, scenario=tiny_scenario)
+    ref = solve(tiny_scenario, settings)
+    assert sol.settings == settings != SolverSettings()
+    assert sol.content_hash == ref.content_hash
+    assert [h["eval_sweeps"] for h in sol.history] == [h["eval_sweeps"] for h in ref.history]
+    with pytest.raises(GpijaxError, match="does not carry the settings it was built with"):
+        solve(dataclasses.replace(mdp, settings=None))
 
 
 def test_many_speeds_loop_over_blocks_and_match_exact_pi(tiny_scenario, assert_matches_exact):
