@@ -38,7 +38,7 @@ Steps whose error lies beyond the grid are counted (``clamped``; ``clamped_steps
 Every control passes the last-resort check of :class:`~gpijax.safety.SafetyCheck` before it is
 returned (``safety=True``; replacements counted as ``safety_overrides``).
 
-Example (a policy file, or a :class:`~gpijax.policy_file.Solution` straight from ``solve``)::
+Example (a policy file, or a :class:`~gpijax.solution.Solution` straight from ``solve``)::
 
     >>> from gpijax import LookupController, load_policy       # doctest: +SKIP
     >>> ctrl = LookupController(load_policy("policy.h5"))        # doctest: +SKIP
@@ -69,7 +69,7 @@ class LookupController:
     Args:
         table: the solved policy: a :class:`~gpijax.policy_file.PolicyTable` (from
             :func:`load_policy` or :func:`~gpijax.cache.solve_cached`) or a
-            :class:`~gpijax.policy_file.Solution` (from :func:`~gpijax.solver.solve`), served
+            :class:`~gpijax.solution.Solution` (from :func:`~gpijax.solver.solve`), served
             from memory.
         mode: ``nearest``, ``multilinear`` or ``lookahead`` (:data:`DEFAULT_MODE`).
         extend: lookahead only: extend the value beyond the grid (module docstring).
