@@ -67,6 +67,7 @@ Example::
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from statistics import NormalDist
 
 import numpy as np
@@ -147,10 +148,16 @@ def normalized_clearance(
         sn = np.sqrt((sx * dx / safe) ** 2 + (sy * dy / safe) ** 2)
         sn = np.where(dist > 1e-12, sn, max(sx, sy))
         out = np.minimum(out, (dist - r) / sn)
-    for v in world.shapes:
-        d, nx, ny = shapes.signed_distance_and_normal(px, py, v)
-        out = np.minimum(out, d / np.sqrt((sx * nx) ** 2 + (sy * ny) ** 2))
+    if world.shapes:
+        d, nx, ny = edge_set(world).signed_distance_and_normal(px, py)
+        out = np.minimum(out, np.min(d / np.sqrt((sx * nx) ** 2 + (sy * ny) ** 2), axis=-1))
     return out
+
+
+@lru_cache(maxsize=32)
+def edge_set(world) -> shapes.EdgeSet:
+    """The :class:`~gpijax.shapes.EdgeSet` of a world's boxes and polygons (built once per world)."""
+    return shapes.EdgeSet(world.shapes)
 
 
 def next_positions(state, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

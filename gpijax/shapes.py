@@ -232,6 +232,69 @@ def signed_distance_and_normal(
     return sign * dist, nx, ny
 
 
+class EdgeSet:
+    """The edges of several convex polygons at once, for vectorised distance queries.
+
+    The polygons' edges are padded to a common count ``M`` by repeating each polygon's last edge
+    (a repeated edge changes neither the nearest edge nor the inside test), so a query over ``P``
+    points is a handful of ``(P, S, M)`` array operations instead of a Python loop over ``S``
+    shapes and their edges. Every value equals the per-shape :func:`signed_distance_and_normal`
+    bit for bit (the same operations in the same order; ties go to the first edge as there).
+
+    Args:
+        polygons: counter-clockwise vertex arrays ``(n_i, 2)`` (e.g. ``World.shapes``).
+
+    Example::
+
+        >>> import numpy as np
+        >>> es = EdgeSet([box_vertices((0.0, 0.0, 2.0, 1.0, 0.0))])
+        >>> [float(d) for d in es.signed_distance_and_normal(np.array([2.0]), np.array([0.0]))[0][:, 0]]
+        [1.0]
+    """
+
+    def __init__(self, polygons):
+        polys = [np.asarray(v, dtype=float) for v in polygons]
+        self.size = len(polys)
+        m = max((len(v) for v in polys), default=1)
+        self.a = np.zeros((self.size, m, 2))
+        self.e = np.zeros((self.size, m, 2))
+        self.normals = np.zeros((self.size, m, 2))
+        for s, v in enumerate(polys):
+            e = np.roll(v, -1, axis=0) - v
+            pad = np.r_[np.arange(len(v)), np.full(m - len(v), len(v) - 1)]
+            self.a[s], self.e[s] = v[pad], e[pad]
+            self.normals[s] = halfplanes(v)[0][pad]
+        self.ee = self.e[..., 0] * self.e[..., 0] + self.e[..., 1] * self.e[..., 1]
+
+    def signed_distance_and_normal(
+        self, px, py, tiny: float = 1e-12
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(d, n_x, n_y)``, each of shape ``broadcast(px, py) + (S,)``: for every polygon its
+        :func:`signed_distance_and_normal` at every point."""
+        px = np.asarray(px, dtype=float)[..., None, None]
+        py = np.asarray(py, dtype=float)[..., None, None]
+        ex, ey = self.e[..., 0], self.e[..., 1]
+        wx, wy = px - self.a[..., 0], py - self.a[..., 1]
+        t = np.clip((wx * ex + wy * ey) / self.ee, 0.0, 1.0)
+        dx, dy = wx - t * ex, wy - t * ey
+        di = dx * dx + dy * dy
+        edge = np.argmin(di, axis=-1)  # (..., S): the first nearest edge, as the loop's `<`
+        m = di.shape[-1]
+        flat = np.arange(edge.size) * m + edge.ravel()
+        d2 = di.reshape(-1)[flat].reshape(edge.shape)
+        rx = dx.reshape(-1)[flat].reshape(edge.shape)
+        ry = dy.reshape(-1)[flat].reshape(edge.shape)
+        inside = np.all((ex * wy - ey * wx) > 0.0, axis=-1)
+        dist = np.sqrt(d2)
+        sign = np.where(inside, -1.0, 1.0)
+        safe = np.maximum(dist, tiny)
+        on_edge = dist <= tiny
+        nrm = self.normals[np.arange(self.size), edge]  # (..., S, 2)
+        nx = np.where(on_edge, nrm[..., 0], sign * rx / safe)
+        ny = np.where(on_edge, nrm[..., 1], sign * ry / safe)
+        return sign * dist, nx, ny
+
+
 def halfplane_margin(px, py, normals, offsets) -> np.ndarray:
     """``g(p) = max_i (n_iᵀ p − b_i)`` (module docstring): ``≤`` the signed distance, equal to it
     off the vertex regions."""

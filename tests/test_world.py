@@ -246,3 +246,24 @@ def test_normalized_clearance_of_a_box_uses_the_normal_noise():
     assert inside == pytest.approx(-0.1 / sx, rel=1e-9)
     on = normalized_clearance(w, 0.5, 0.1, (sx, sy), walls=False)  # on the edge: 0, not nan
     assert on == 0.0
+
+
+def test_edge_set_equals_the_per_shape_distance_bit_for_bit():
+    """The vectorised :class:`~gpijax.shapes.EdgeSet` (polygons of 3 to 6 vertices padded to one
+    edge count) gives the per-shape loop's distances and normals exactly, at random points, at
+    the vertices and at edge midpoints (on the boundary, where the normal falls back to the edge's)."""
+    polys = [shapes.box_vertices((0.3, -0.2, 1.0, 0.4, 0.7)), *SHAPES.values()]
+    polys = [shapes.counter_clockwise(np.asarray(v, dtype=float)) for v in polys]
+    rng = np.random.default_rng(5)
+    px, py = rng.uniform(-3.0, 3.0, (2, 2000))
+    verts = np.concatenate(polys)
+    mids = np.concatenate([(v + np.roll(v, -1, axis=0)) / 2 for v in polys])
+    n = (2000 + 2 * len(verts)) // 2 * 2  # a 2-D batch of points: (2, n / 2)
+    px = np.r_[px, verts[:, 0], mids[:, 0]][:n].reshape(2, -1)
+    py = np.r_[py, verts[:, 1], mids[:, 1]][:n].reshape(2, -1)
+    d, nx, ny = shapes.EdgeSet(polys).signed_distance_and_normal(px, py)
+    assert d.shape == px.shape + (len(polys),)
+    for i, v in enumerate(polys):
+        want = shapes.signed_distance_and_normal(px, py, v)
+        for got, ref in zip((d[..., i], nx[..., i], ny[..., i]), want, strict=True):
+            assert np.array_equal(got, ref)
