@@ -93,7 +93,11 @@ class CECController:
         #: outer margins m_1..m_N of the prediction steps (m)
         self.margins = margin_sequence(settings, scenario)
         #: the last-resort check of every returned control (the risk budget's first-step margin)
-        self.check = SafetyCheck(scenario.world, scenario.robot, settings.contact_probability)
+        # positions only: the NLP does not see the price of turning in place (a check that prices
+        # what the plans do not see replaces the same blocked plan step after step)
+        self.check = SafetyCheck(
+            scenario.world, scenario.robot, settings.contact_probability, turning=False
+        )
         self.ref = scenario.reference_table()
         self.T = scenario.period
         #: obstacle j < n_discs is disc j, obstacle n_discs + i box or polygon i (World.shapes)

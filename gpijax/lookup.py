@@ -81,6 +81,13 @@ class LookupController:
         guard_ahead: weight of the guard's second step off the grid (0 switches it off).
         contact_probability: the per-step risk budget ``p`` behind the guard and the check.
         safety: apply the last-resort check (:class:`~gpijax.safety.SafetyCheck`).
+        guard_turning: the guard prices each next pose for the turning in place it needs
+            before it can drive away from an edge it faces (:func:`~gpijax.safety.escape_clearance`).
+        turning: the same for the last-resort check (``SafetyCheck(turning=)``); ``None`` (the
+            default): where the proposals see that price too (the lookahead with its guard and
+            ``guard_turning``). A check that prices what the proposals do not see replaces the
+            same blocked proposal step after step (the table's ``nearest`` and ``multilinear``
+            controls drive straight at an obstacle in the way), so it stays off for them.
     """
 
     def __init__(
@@ -94,6 +101,8 @@ class LookupController:
         guard_ahead: float = 0.25,
         contact_probability: float = CONTACT_PROBABILITY,
         safety: bool = True,
+        guard_turning: bool = True,
+        turning: bool | None = None,
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -117,7 +126,11 @@ class LookupController:
             self.obstacle_cost = table.settings.obstacle_cost
         except PolicyFileError:  # a table without readable settings: the defaults' cost
             self.obstacle_cost = SolverSettings().obstacle_cost
-        self.check = SafetyCheck(sc.world, sc.robot, contact_probability)
+        self.robot = sc.robot
+        self.guard_turning = bool(guard_turning)
+        if turning is None:
+            turning = mode == "lookahead" and guard and self.guard_turning
+        self.check = SafetyCheck(sc.world, sc.robot, contact_probability, turning=bool(turning))
         self.safety = bool(safety)
         self._stds = position_stds(sc.robot)
         if guard_margin is None:
@@ -159,14 +172,20 @@ class LookupController:
             v = v + excess / (1.0 - self.gamma)
         return v
 
-    def barrier(self, px: np.ndarray, py: np.ndarray, walls: bool = True) -> np.ndarray:
+    def barrier(self, px: np.ndarray, py: np.ndarray, walls: bool = True, theta=None) -> np.ndarray:
         """``b(p) = clip((z - c(p)) / z, 0, ∞)``: 0 beyond the margin, 1 at an edge, more inside.
 
         ``c`` is the clearance to the nearest obstacle edge (disc, box or polygon), and to the
         nearest wall with ``walls``,
-        in units of the noise std along that edge's normal (:func:`~gpijax.safety.normalized_clearance`).
+        in units of the noise std along that edge's normal (:func:`~gpijax.safety.normalized_clearance`);
+        with headings ``theta`` and ``guard_turning``, the clearance of a step from the present
+        state as the last-resort check sees it (:meth:`~gpijax.safety.SafetyCheck.step_clearance`:
+        a step that closes on an edge is priced for the turning in place its pose then needs).
         """
-        c = normalized_clearance(self.world, px, py, self._stds, walls=walls)
+        if theta is not None and self.guard_turning:
+            c = self.check.step_clearance(self._state, px, py, theta)
+        else:
+            c = normalized_clearance(self.world, px, py, self._stds, walls=walls)
         z = max(self.guard_z, 1e-9)
         return np.clip((z - c) / z, 0.0, None)
 
@@ -178,6 +197,7 @@ class LookupController:
         if state.shape != (3,) or not np.all(np.isfinite(state)):
             raise GpijaxError(f"state must be 3 finite numbers (x, y, theta), got {state.tolist()}")
         e = tracking_error(state, ref[t])
+        self._state = state
         self.steps += 1
         off = bool(self.grid.outside(e))
         self.clamped += off
@@ -206,13 +226,13 @@ class LookupController:
             step = self.dt * controls[:, 0]
             px = state[0] + step * np.cos(state[2])
             py = state[1] + step * np.sin(state[2])
-            score = score + self.obstacle_cost * self.barrier(px, py)
+            th = state[2] + self.dt * controls[:, 1]
+            score = score + self.obstacle_cost * self.barrier(px, py, theta=th)
             if self.guard_ahead > 0 and off and self.world.has_obstacles:
                 # off the grid the value knows no obstacles: look one more full-speed step along
                 # the new heading, so the robot does not park facing an obstacle it cannot back
                 # away from. Obstacles only: the workspace is convex, so the pull of the extended
                 # value towards the reference never points through a wall (and corners would trap).
-                th = state[2] + self.dt * controls[:, 1]
                 far = self._far
                 ahead = self.barrier(px + far * np.cos(th), py + far * np.sin(th), walls=False)
                 score = score + self.guard_ahead * self.obstacle_cost * ahead

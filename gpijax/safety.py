@@ -122,6 +122,48 @@ def margin_sequence(robot, horizon: int, tightening: float, p: float) -> np.ndar
     return z_score(p) * s[0] + float(tightening) * (s - s[0])
 
 
+def edge_clearances(
+    world, px, py, stds: tuple[float, float], walls: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per obstacle and wall: ``(c, n_x, n_y)``, each of shape ``broadcast(px, py) + (K,)``.
+
+    ``c`` is the clearance to that obstacle (or wall) in units of the noise std along its outward
+    normal ``n`` at the nearest boundary point (:func:`normalized_clearance` is the minimum over
+    the last axis); ``K`` counts the four walls (with ``walls``), the discs, then the boxes and
+    polygons. ``K = 0`` gives empty last axes.
+    """
+    sx, sy = stds
+    px, py = np.asarray(px, dtype=float), np.asarray(py, dtype=float)
+    shape = np.broadcast_shapes(px.shape, py.shape)
+    px, py = np.broadcast_to(px, shape), np.broadcast_to(py, shape)
+    cs, nxs, nys = [], [], []
+    if walls:
+        x0, x1, y0, y1 = world.workspace
+        one, zero = np.ones(shape), np.zeros(shape)
+        for c, nx, ny in (
+            ((px - x0) / sx, one, zero),
+            ((x1 - px) / sx, -one, zero),
+            ((py - y0) / sy, zero, one),
+            ((y1 - py) / sy, zero, -one),
+        ):
+            cs.append(c), nxs.append(nx), nys.append(ny)
+    for cx, cy, r in world.obstacles:
+        dx, dy = px - cx, py - cy
+        dist = np.hypot(dx, dy)
+        safe = np.maximum(dist, 1e-12)
+        nx, ny = dx / safe, dy / safe
+        sn = np.sqrt((sx * dx / safe) ** 2 + (sy * dy / safe) ** 2)  # as normalized_clearance
+        sn = np.where(dist > 1e-12, sn, max(sx, sy))
+        cs.append((dist - r) / sn), nxs.append(np.where(dist > 1e-12, nx, 1.0))
+        nys.append(np.where(dist > 1e-12, ny, 0.0))
+    stacked = [np.stack(a, -1) if a else np.zeros(shape + (0,)) for a in (cs, nxs, nys)]
+    if world.shapes:
+        d, nx, ny = edge_set(world).signed_distance_and_normal(px, py)
+        c = d / np.sqrt((sx * nx) ** 2 + (sy * ny) ** 2)
+        stacked = [np.concatenate([a, b], -1) for a, b in zip(stacked, (c, nx, ny), strict=True)]
+    return stacked[0], stacked[1], stacked[2]
+
+
 def normalized_clearance(
     world, px, py, stds: tuple[float, float], walls: bool = True
 ) -> np.ndarray:
@@ -154,6 +196,50 @@ def normalized_clearance(
     return out
 
 
+def turn_steps(theta, nx, ny, w_min: float, w_max: float, dt: float) -> np.ndarray:
+    """Steps of turning in place before heading ``θ`` no longer closes on an edge of normal ``n``.
+
+    A unicycle moves along its present heading, so while ``cos(θ − ∠n) < 0`` every step with
+    ``v > 0`` brings it closer: it must first turn the excess ``|a| − π/2`` of the angle
+    ``a = wrap(θ − ∠n)`` beyond the tangent, at its turn rate in that direction (``|w_min|``
+    clockwise for ``a > 0``, ``w_max`` anticlockwise for ``a < 0``), which takes
+    ``T = (|a| − π/2) / (|ω| Δ)`` steps (fractional; 0 where ``|a| ≤ π/2``; ``inf`` where it
+    cannot turn that way at all and the other way round is no shorter)."""
+    a = np.angle(np.exp(1j * (np.asarray(theta, dtype=float) - np.arctan2(ny, nx))))
+    excess = np.maximum(np.abs(a) - np.pi / 2, 0.0)
+    rate = np.where(a > 0, -float(w_min), float(w_max)) * dt
+    other = np.where(a > 0, float(w_max), -float(w_min)) * dt  # the long way round: π − excess more
+    with np.errstate(divide="ignore", invalid="ignore"):
+        near = np.where(rate > 0, excess / rate, np.inf)
+        far = np.where(other > 0, (np.pi - excess) / other, np.inf)
+    return np.where(excess > 0, np.minimum(near, far), 0.0)
+
+
+def escape_clearance(
+    world, px, py, theta, robot, stds: tuple[float, float], walls: bool = True
+) -> np.ndarray:
+    r"""Normalised clearance of a pose, priced for the turning it needs before it can drive away.
+
+    .. math::
+
+        c_{esc}(p, θ) = \min_i \frac{c_i(p)}{\sqrt{1 + T_i(θ)}}
+
+    over the obstacles and walls ``i`` (:func:`edge_clearances`, :func:`turn_steps`): a robot
+    that must turn in place for ``T_i`` steps beside edge ``i`` random-walks ``√(1 + T_i)``
+    noise stds towards it before its first step away, so ``c_esc ≥ z_p`` keeps the chance of
+    contact during the turn (reflection principle) within about ``2p``. Equal to
+    :func:`normalized_clearance` wherever no edge is faced (``T_i = 0``).
+    """
+    c, nx, ny = edge_clearances(world, px, py, stds, walls=walls)
+    if c.shape[-1] == 0:
+        return np.full(c.shape[:-1], np.inf)
+    T = turn_steps(
+        np.asarray(theta, dtype=float)[..., None], nx, ny, robot.w_min, robot.w_max, robot.dt
+    )
+    # an edge far beyond the margin cannot be reached during any turn: only the near ones count
+    return np.min(np.where(c > 0, c / np.sqrt(1.0 + T), c), axis=-1)
+
+
 @lru_cache(maxsize=32)
 def edge_set(world) -> shapes.EdgeSet:
     """The :class:`~gpijax.shapes.EdgeSet` of a world's boxes and polygons (built once per world)."""
@@ -177,7 +263,13 @@ class SafetyCheck:
             control box, plus the proposed ω at every speed).
         escape: inside the margin, replace a failing control by the safest way out (module
             docstring) instead of the nearest admissible control.
+        turning: a step that closes on an edge must also keep the margin priced for the
+            turning in place its pose then needs (:meth:`step_clearance`); False: positions only.
     """
+
+    #: Inside the margin, how much less normalised clearance (noise stds) than the safest next
+    #: position a proposal may keep and still pass.
+    ESCAPE_SLACK = 1.0
 
     def __init__(
         self,
@@ -186,9 +278,10 @@ class SafetyCheck:
         contact_probability: float = CONTACT_PROBABILITY,
         n: int = 21,
         escape: bool = True,
+        turning: bool = True,
     ):
         self.world, self.robot = world, robot
-        self.escape = bool(escape)
+        self.escape, self.turning = bool(escape), bool(turning)
         self.z = z_score(contact_probability)
         self.stds = position_stds(robot)
         self.dt = float(robot.dt)
@@ -204,36 +297,73 @@ class SafetyCheck:
         """:func:`normalized_clearance` of this robot's noise in this world."""
         return normalized_clearance(self.world, px, py, self.stds)
 
-    def required(self, state) -> float:
-        """The normalised clearance the next position must keep: ``min(z_p, c(p))``."""
-        return min(self.z, float(self.clearance(state[0], state[1])))
+    def step_clearance(self, state, px, py, theta) -> np.ndarray:
+        """The clearance the check keeps for next poses ``(p', θ')`` from ``state``.
+
+        The normalised clearance of ``p'``; where the step closes on an obstacle or wall
+        (``c(p') < c(p)``) and ``turning`` is on, the :func:`escape_clearance` of the pose if that
+        is smaller: a robot may not drive up to an edge it would then have to turn away from in
+        place (a random walk of ``√(1 + T)`` stds). Turning where it stands never closes in, so
+        ``v = 0`` always keeps the present clearance and the check cannot trap the robot.
+        """
+        c = self.clearance(px, py)
+        if not self.turning:
+            return c
+        c_now = float(self.clearance(state[0], state[1]))
+        pose = escape_clearance(self.world, px, py, theta, self.robot, self.stds)
+        return np.where(c < c_now, np.minimum(c, pose), c)
+
+    def candidates(self, u) -> np.ndarray:
+        """The replacement controls searched: the ``n × n`` grid and the proposed ω at every speed."""
+        return np.concatenate(
+            [self.grid, np.stack([self.speeds, np.full_like(self.speeds, u[1])], -1)]
+        )
+
+    def next_pose(self, state, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Noise-free next poses ``(p'_x, p'_y, θ')`` of controls ``u`` (shape ``(..., 2)``)."""
+        u = np.asarray(u, dtype=float)
+        px, py = next_positions(state, u[..., 0], self.dt)
+        return px, py, state[2] + self.dt * u[..., 1]
+
+    def required(self, state, u=None) -> float:
+        """The :meth:`step_clearance` the next pose must keep.
+
+        ``z_p`` where the robot is outside the margin (``c(p) ≥ z_p``: standing still keeps it
+        there). Inside it (noise has pushed it in), that of the safest next pose among the
+        candidates (and ``u``), up to ``z_p``, less :attr:`ESCAPE_SLACK`, but not less than
+        ``c(p)`` where that can be kept: the next step must take it out about as fast as it can.
+        """
+        state = np.asarray(state, dtype=float)
+        c_now = float(self.clearance(state[0], state[1]))
+        if c_now >= self.z:
+            return self.z
+        cand = self.candidates(self.lo if u is None else u)
+        best = float(np.max(self.step_clearance(state, *self.next_pose(state, cand))))
+        return max(min(c_now, best), min(self.z, best) - self.ESCAPE_SLACK)
 
     def passes(self, state, u) -> bool:
-        """True where the noise-free next position of ``u`` keeps :meth:`required`."""
-        px, py = next_positions(state, u[0], self.dt)
-        return bool(self.clearance(px, py) >= self.required(state) - 1e-12)
+        """True where the noise-free next pose of ``u`` keeps :meth:`required`."""
+        state = np.asarray(state, dtype=float)
+        c_u = float(self.step_clearance(state, *self.next_pose(state, u)))
+        return bool(c_u >= self.z - 1e-12 or c_u >= self.required(state, u) - 1e-12)
 
     def __call__(self, state, u) -> tuple[np.ndarray, bool]:
         """``(u, False)`` if ``u`` passes, else ``(replacement, True)`` (module docstring)."""
         state = np.asarray(state, dtype=float)
         u = np.clip(np.asarray(u, dtype=float), self.lo, self.hi)
-        need = self.required(state)
-        px, py = next_positions(state, u[0], self.dt)
-        if self.clearance(px, py) >= need - 1e-12:
+        if self.passes(state, u):
             return u, False
-        cand = np.concatenate(
-            [self.grid, np.stack([self.speeds, np.full_like(self.speeds, u[1])], -1)]
-        )
-        cx, cy = next_positions(state, cand[:, 0], self.dt)
-        c = self.clearance(cx, cy)
+        need = self.required(state, u)
+        cand = self.candidates(u)
+        cx, cy, cth = self.next_pose(state, cand)
+        c = self.step_clearance(state, cx, cy, cth)
         ok = c >= need - 1e-12
         if not ok.any():  # a robot that cannot stop: the most clearance there is
             return cand[int(np.argmax(c))], True
         # the clearance after one more full-speed step along the new heading: a robot stopped
         # facing an obstacle should turn rather than wait there for the noise
-        th = state[2] + self.dt * cand[:, 1]
-        fx = cx + self.dt * self.hi[0] * np.cos(th)
-        fy = cy + self.dt * self.hi[0] * np.sin(th)
+        fx = cx + self.dt * self.hi[0] * np.cos(cth)
+        fy = cy + self.dt * self.hi[0] * np.sin(cth)
         c_ahead = self.clearance(fx, fy)
         dist = np.sum(((cand - u) / self.scale) ** 2, axis=-1)
         if need < self.z and self.escape:

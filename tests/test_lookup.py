@@ -124,8 +124,9 @@ def test_off_grid_state_steers_back_and_guard_sees_obstacles(policy):
 
 def test_off_grid_robot_does_not_park_facing_a_disc():
     """`disc-between`: the straight way back to the reference runs through a disc. Without the
-    look-ahead part of the guard the robot stops at the margin facing the disc (where noise would
-    push it in); with it, it turns away and goes round, noise-free, never stopping next to it."""
+    look-ahead part of the guard (and without the price of turning) the robot stops at the margin
+    facing the disc (where noise would push it in); with it, it turns away and goes round,
+    noise-free, never stopping next to it."""
     from gpijax.scenario import load_scenario
     from gpijax.simulation import simulate
 
@@ -138,6 +139,9 @@ def test_off_grid_robot_does_not_park_facing_a_disc():
         return int(np.sum((ep.controls[:, 0] < 0.05) & (clr < 0.2))), ep.scores
 
     n_default, sc = parked(LookupController(tab))
-    n_myopic, _ = parked(LookupController(tab, guard_ahead=0.0))
+    n_myopic, _ = parked(LookupController(tab, guard_ahead=0.0, guard_turning=False))
     assert n_default == 0 and sc["collision_steps"] == 0 and sc["min_clearance"] > 0.1
     assert n_myopic > 0  # the case the look-ahead exists for
+    # the guard's price of the turning in place a pose needs does the same job on its own
+    n_turning, _ = parked(LookupController(tab, guard_ahead=0.0))
+    assert n_turning == 0

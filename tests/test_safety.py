@@ -16,9 +16,12 @@ from cec import CECController, CECSettings
 from gpijax.errors import GpijaxError
 from gpijax.safety import (
     SafetyCheck,
+    edge_clearances,
+    escape_clearance,
     first_step_margin,
     margin_sequence,
     normalized_clearance,
+    turn_steps,
     z_score,
 )
 from gpijax.scenario import Robot, Scenario, World
@@ -160,8 +163,8 @@ def test_check_in_a_corner():
 def test_both_controllers_count_overrides():
     """The reference passes 0.1 m from a disc: a GPI table solved without it (served in its
     world, guard off) and a CEC whose NLP keeps no margin both plan the next position there;
-    the check replaces their controls (the next position keeps the first-step margin), counts
-    them, and leaves them alone with ``safety=False``."""
+    the check replaces their controls (the next pose keeps the first-step margin, priced for
+    the turning it needs), counts them, and leaves them alone with ``safety=False``."""
     from gpijax.cache import solve_cached
     from gpijax.lookup import LookupController
     from gpijax.scenario_toml import dumps_toml
@@ -190,8 +193,62 @@ def test_both_controllers_count_overrides():
         assert clearance_after(raw.control(0, ref.copy())[0]) < m  # it would go there
         assert raw.episode_stats()["safety_overrides"] == 0
         ctrl = make(True)
-        v, _ = ctrl.control(0, ref.copy())
-        assert clearance_after(v) >= m - 1e-9 and v > 0
+        v, w = ctrl.control(0, ref.copy())
+        assert clearance_after(v) >= m - 1e-9
+        # and the pose it leaves, priced for the turning it then needs, keeps the margin too
+        # (closing in on the disc it would partly face, it slows down to almost nothing)
+        px, py, th = ctrl.check.next_pose(ref, np.array([v, w]))
+        assert float(ctrl.check.step_clearance(ref, px, py, th)) >= ctrl.check.z - 1e-9
         assert ctrl.episode_stats()["safety_overrides"] == 1
         ctrl.reset()
         assert ctrl.episode_stats()["safety_overrides"] == 0
+
+
+def test_turn_steps_by_hand():
+    """Steps of turning in place before a heading stops closing on an edge of normal (1, 0)
+    (the edge lies towards -x): facing it (θ = π) the excess over the tangent is π/2, at
+    0.5 rad a step (|ω| ≤ 1, Δ = 0.5) that is π steps; tangent or away, none."""
+    th = np.array([math.pi, -3 * math.pi / 4, 3 * math.pi / 4, math.pi / 2, 0.0, -math.pi / 2])
+    got = turn_steps(th, 1.0, 0.0, -1.0, 1.0, 0.5)
+    want = [math.pi, math.pi / 2, math.pi / 2, 0.0, 0.0, 0.0]
+    assert got == pytest.approx(want, abs=1e-12)
+    # a robot that can only turn anticlockwise (ω ∈ [0, 1]) from θ = 3π/4 (a > 0, so the short
+    # way is clockwise) must go the long way round: from 3π/4 through π to 3π/2 = -π/2, 3π/4 rad
+    assert turn_steps(3 * math.pi / 4, 1.0, 0.0, 0.0, 1.0, 0.5) == pytest.approx(1.5 * math.pi)
+
+
+def test_escape_clearance_prices_the_turn():
+    """Beside a disc, facing it, the clearance is divided by sqrt(1 + T) (T = π steps, as in
+    test_turn_steps_by_hand); facing away it equals the normalised clearance."""
+    world = World(obstacles=((0.0, 0.0, 0.5),))
+    robot = Robot()
+    stds = (0.04, 0.04)
+    c = float(normalized_clearance(world, -0.8, 0.0, stds))
+    assert c == pytest.approx(0.3 / 0.04)
+    facing = float(escape_clearance(world, -0.8, 0.0, 0.0, robot, stds))
+    assert facing == pytest.approx(c / math.sqrt(1 + math.pi))
+    assert float(escape_clearance(world, -0.8, 0.0, math.pi, robot, stds)) == pytest.approx(c)
+    # the per-edge clearances: four walls, then the disc, whose outward normal is (-1, 0)
+    ce, nx, ny = edge_clearances(world, -0.8, 0.0, stds)
+    assert ce.shape == (5,) and ce.min() == pytest.approx(c)
+    assert (nx[4], ny[4]) == pytest.approx((-1.0, 0.0))
+    assert ce[:4] == pytest.approx([2.2 / 0.04, 3.8 / 0.04, 3.0 / 0.04, 3.0 / 0.04])
+
+
+def test_check_does_not_drive_up_to_an_edge_it_faces():
+    """0.45 m from a disc, facing it: a step to 0.30 m keeps the one-step margin (0.19 m) but
+    leaves the robot facing the disc with π steps of turning ahead (0.30 / sqrt(1 + π) = 0.147 m
+    < 0.19 m), so it is replaced; turning in place is never replaced (it does not close in)."""
+    world = World(obstacles=((0.0, 0.0, 0.5),))
+    chk = _check(world)
+    state = np.array([-0.95, 0.0, 0.0])
+    assert float(chk.clearance(-0.95 + 0.15, 0.0)) * 0.04 == pytest.approx(0.30)
+    u, replaced = chk(state, (0.3, 0.0))
+    assert replaced
+    # the replacement keeps the priced margin: where it ends, facing as it will, it may stay
+    px, py, th = chk.next_pose(state, u)
+    assert float(chk.step_clearance(state, px, py, th)) >= chk.z - 1e-9
+    for w in (-1.0, 0.0, 1.0):
+        assert chk(state, (0.0, w)) == (pytest.approx(np.array([0.0, w])), False)
+    # the one-step rule alone (turning=False) lets the same step through
+    assert SafetyCheck(world, Robot(), 1e-6, turning=False)(state, (0.3, 0.0))[1] is False
