@@ -25,7 +25,7 @@ NAMES = {
     "run_seeds": ("gpijax.simulation", "run_seeds"),
     "SimpleController": ("gpijax.controllers", "SimpleController"),
     "SUITE": ("gpijax.scenarios", "SUITE"),
-    "Solution": ("gpijax.policy_file", "Solution"),
+    "Solution": ("gpijax.solution", "Solution"),
     "PolicyTable": ("gpijax.policy_file", "PolicyTable"),
     "DEFAULT_MODE": ("gpijax.settings", "DEFAULT_LOOKUP_MODE"),
 }
