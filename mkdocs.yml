@@ -58,7 +58,7 @@ plugins:
               warn_missing_types: false
               # off until gpijax/multilevel.py's solve_multilevel documents `verbose, progress`
               # and `max_memory_gib, devices` as one entry per argument
-              warn_unknown_params: false
+              warn_unknown_params: true
             show_source: false
             show_root_heading: true
             show_root_full_path: true

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import importlib
 
+#: The package version.
 __version__ = "0.1.0"
 
 from .controllers import Controller, SimpleController  # noqa: E402

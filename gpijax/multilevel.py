@@ -246,9 +246,11 @@ def solve_multilevel(
             or ``"nearest"`` (the coarse policy at the nearest coarse node).
         use_cache: take coarse levels from the cache when present and cache the cold-solved
             coarsest level (:func:`gpijax.cache.solve_cached`); warm-started levels are not cached.
-        verbose, progress: as :func:`gpijax.solver.solve`; every solve's lines go there, and one
-            line per level (grid, source, improvements, seconds) and a summary.
-        max_memory_gib, devices: as :func:`gpijax.solver.solve`, for every level.
+        verbose: as :func:`gpijax.solver.solve`.
+        progress: as :func:`gpijax.solver.solve`; every solve's lines go there, and one line per
+            level (grid, source, improvements, seconds) and a summary.
+        max_memory_gib: as :func:`gpijax.solver.solve`, for every level.
+        devices: as :func:`gpijax.solver.solve`, for every level.
         level_callback: called with each level's record: ``level``, ``res``, ``source``
             (``"cache"``, ``"cold"`` or ``"warm"``), ``improvements`` (this call's),
             ``converged``, ``seconds``.

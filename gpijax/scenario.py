@@ -283,6 +283,7 @@ class Cost:
         return out
 
 
+#: The named cost presets (``--preset``, ``load_scenario(preset=)``): ``name -> Cost``.
 COST_PRESETS: dict[str, Cost] = {
     # The design report's hyper-parameters (R penalises speed itself, so the policy lags).
     "seed": Cost(preset="seed", Q=(3.5, 7.0), q=7000.0, R=(8.0, 0.1), gamma=0.7, qh=0.0, qn=0.0),

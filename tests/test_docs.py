@@ -32,10 +32,7 @@ PACKAGES = (gpijax, cec)
 # Public names without a docstring by the rule above, as "package.NAME". The lead fills them in
 # (a `#:` comment above the assignment, or a :data: mention in the package docstring) and removes
 # each entry; once the set is empty, delete it: the test then fails for any undocumented name.
-MISSING_DOCSTRINGS = {
-    "gpijax.COST_PRESETS",  # gpijax/scenario.py: no `#:` comment above the dict
-    "gpijax.__version__",  # gpijax/__init__.py: no `#:` comment, not in the package docstring
-}
+MISSING_DOCSTRINGS: set[str] = set()
 
 PUBLIC = [(pkg, name) for pkg in PACKAGES for name in pkg.__all__]
 IDS = [f"{pkg.__name__}.{name}" for pkg, name in PUBLIC]
