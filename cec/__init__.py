@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-import importlib
+from gpijax.lazy import lazy_attributes
 
 #: Names imported on first use: ``name -> (module, attribute)``.
 _LAZY = {
@@ -15,18 +15,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):
-    try:
-        module, attr = _LAZY[name]
-    except KeyError:
-        raise AttributeError(f"module 'cec' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), attr)
-    globals()[name] = value  # import once
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())
 
 
 __all__ = ["CECController", "CECSettings"]

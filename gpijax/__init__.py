@@ -27,13 +27,12 @@ JAX, on first use: ``import gpijax`` and the lookup path
 
 from __future__ import annotations
 
-import importlib
-
 #: The package version.
 __version__ = "0.1.0"
 
 from .controllers import Controller, SimpleController  # noqa: E402
 from .errors import GpijaxError, PolicyFileError, ScenarioError  # noqa: E402
+from .lazy import lazy_attributes  # noqa: E402
 from .safety import CONTACT_PROBABILITY, SafetyCheck  # noqa: E402
 from .scenario import (  # noqa: E402
     COST_PRESETS,
@@ -67,18 +66,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):
-    try:
-        module, attr = _LAZY[name]
-    except KeyError:
-        raise AttributeError(f"module 'gpijax' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), attr)
-    globals()[name] = value  # import once
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())
 
 
 __all__ = [
