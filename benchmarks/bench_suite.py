@@ -39,6 +39,8 @@ OLD_COST = ["cost.q=50.0", "cost.qh=0.0", "cost.qn=0.0"]  # the 0.1.0 `tuned` pr
 GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "default": ([], {}, {}),
     "contact probability 1e-5": ([], {}, {"contact_probability": 1e-5}),
+    "one-step guard and check (2026-12-19)": ([], {}, {"guard_turning": False, "turning": False}),
+    "lookahead refine 3": ([], {}, {"refine": 3}),
     "no last-resort check": ([], {}, {"safety": False}),
     "solve margin 0.19 m": ([], {"obstacle_margin": 0.19}, {}),
     "guard 0.12 m, no check (2026-12-18)": ([], {}, {"guard_margin": 0.12, "safety": False}),
