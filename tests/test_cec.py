@@ -253,7 +253,9 @@ def test_stopped_in_margin_counts_a_hand_made_case(scenario):
         sol = {"lam_x": np.zeros(lay.n_x), "lam_g": np.zeros(len(ctrl.bounds["lbg"]))}
         return lay.pack(u), {"sol": sol, "success": True, "iter_count": 1}
 
-    ctrl = _ScriptedSolves(scenario, CECSettings(), plan)
+    # the counter alone: the last-resort check would drive this robot out of the margin (it can:
+    # it faces along the disc, and inside the margin a control must be nearly the safest)
+    ctrl = _ScriptedSolves(scenario, CECSettings(safety=False), plan)
     cx, cy, r = scenario.world.obstacles[1]
     inside = np.array([cx, cy - r - 0.1, 0.0])  # 0.1 m from the edge, m_1 = 0.2 m
     outside = np.array([cx, cy - r - 1.0, 0.0])
@@ -551,11 +553,12 @@ def test_stop_guess_is_feasible_for_the_hard_rows(scenario):
 def _parked_run(escape: bool):
     """Noise-free from a state parked 7 cm from a disc of narrow-passage, the reference already
     beyond it (the state where seed 160 of the reporting seeds parked until noise pushed it in,
-    with the margin of then, m_0 = 0.17: the one this state parks under)."""
+    with the margin of then, m_0 = 0.17: the one this state parks under). The last-resort
+    check is off: inside the margin it would drive the robot out by itself."""
     from gpijax.dynamics import unicycle_step
 
     s = load_scenario("narrow-passage")
-    ctrl = CECController(s, CECSettings(escape=escape, margin=0.17))
+    ctrl = CECController(s, CECSettings(escape=escape, margin=0.17, safety=False))
     x, speeds = np.array([-1.918, -0.994, -0.692]), []
     for k in range(170, 180):
         u = np.array(ctrl.control(k, x))
