@@ -3,7 +3,7 @@ r"""The Bellman operators of the discretized problem as pure JAX functions of an
 :func:`kernel_data` turns a :class:`~gpijax.mdp.DiscreteMDP` into :class:`KernelData` (arrays,
 computed once per solve in float64 on the host, then cast to float32) and :class:`KernelShape`
 (static sizes). Two operators act on one block of time slices (a device's share, see
-:mod:`gpijax.solver`), given the value of each slice's successor ``V_{t+1}``:
+:mod:`gpijax.sharding`), given the value of each slice's successor ``V_{t+1}``:
 
 - :func:`improve_block`: ``(T V)_t = ℓ_s + min_u [ℓ_u(u) + γ E V_{t+1}]`` and its greedy policy;
 - :func:`evaluate_block`: ``(T_π V)_t = ℓ_π + γ P_π V_{t+1}`` for a fixed policy, with no stored

@@ -41,9 +41,18 @@ The CEC's margins are ``m_k = z_p σ_1 + κ (σ_k − σ_1)``: the first step ca
 and the later steps, which are planned again before they are reached, grow by ``κ`` standard
 deviations of the extra prediction error (``CECSettings.tightening``, dimensionless).
 
+**The price of turning in place** (:func:`turn_steps`, :func:`escape_clearance`). A unicycle
+moves along its present heading: where the heading closes on an edge (angle ``a`` to its outward
+normal, ``|a| > π/2``) it must first turn the excess ``|a| − π/2`` in place, ``T`` steps at its turn
+rate, while the noise random-walks it ``√(1 + T)`` stds towards the edge. The clearance of a pose is
+``c_esc = min_i c_i / √(1 + T_i)``; a step that closes on an edge must keep ``c_esc ≥ z_p`` at the
+pose it ends in (:meth:`SafetyCheck.step_clearance`), so the robot does not drive up to an obstacle
+it would then have to turn away from beside it. Turning where it stands never closes in.
+
 **Last-resort check** (:class:`SafetyCheck`). Before a controller returns ``u``, its noise-free
-next position ``p'(u)`` is checked: it must be at ``z_p`` or more (normalised clearance), or,
-where noise has already pushed the robot inside that margin, not closer than it is now. A control
+next pose is checked: its step clearance must be ``z_p`` or more, or, where noise has already
+pushed the robot inside that margin, nearly the best any candidate control reaches (up to ``z_p``,
+less :attr:`SafetyCheck.ESCAPE_SLACK`), and not less than now where that can be kept. A control
 that fails is replaced by the admissible control nearest to it (in units of the control ranges),
 preferring those after which one more full-speed step along the new heading would also be
 admissible (so a robot stopped facing an obstacle turns rather than waits there for the noise).
