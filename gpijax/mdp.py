@@ -32,7 +32,7 @@ import numpy as np
 
 from .grid import ErrorGrid
 from .scenario import Scenario
-from .settings import SolverSettings, control_nodes
+from .settings import SolverSettings, control_grid, control_nodes
 from .transitions import AxisSpec
 
 
@@ -71,8 +71,7 @@ class DiscreteMDP:
     @property
     def controls(self) -> np.ndarray:
         """``(U, 2)`` table of ``(v, ω)``, row ``iv * NW + iw``."""
-        vv, ww = np.meshgrid(self.v, self.w, indexing="ij")
-        return np.stack([vv.ravel(), ww.ravel()], axis=-1)
+        return control_grid(self.v, self.w)
 
     @property
     def K(self) -> int:

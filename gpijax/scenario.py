@@ -325,11 +325,17 @@ class Scenario:
         return self.reference_table()[np.asarray(k) % self.period]
 
     def with_preset(self, name: str) -> Scenario:
-        if not isinstance(name, str) or name not in COST_PRESETS:
-            raise ScenarioError(
-                f"cost.preset: unknown preset {name!r} (choose from {', '.join(COST_PRESETS)})"
-            )
-        return dataclasses.replace(self, cost=COST_PRESETS[name])
+        """This scenario with the cost preset ``name`` (:func:`preset_cost`)."""
+        return dataclasses.replace(self, cost=preset_cost(name))
+
+
+def preset_cost(name) -> Cost:
+    """The :data:`COST_PRESETS` entry ``name``, or a one-line :class:`ScenarioError` naming it."""
+    if not isinstance(name, str) or name not in COST_PRESETS:
+        raise ScenarioError(
+            f"cost.preset: unknown preset {name!r} (choose from {', '.join(COST_PRESETS)})"
+        )
+    return COST_PRESETS[name]
 
 
 def resolve_scenario_path(name_or_path: str | Path) -> Path:

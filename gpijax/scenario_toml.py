@@ -22,7 +22,7 @@ from typing import Any
 from . import shapes
 from .errors import ScenarioError
 from .reference_csv import read_reference_csv
-from .scenario import COST_PRESETS, REFERENCE_KINDS, Cost, Episode, Robot, Scenario, Table, World
+from .scenario import REFERENCE_KINDS, Cost, Episode, Robot, Scenario, Table, World, preset_cost
 from .validation import validate
 
 if sys.version_info >= (3, 11):
@@ -155,12 +155,7 @@ def from_dict(data: dict, base: Scenario | None = None, root: Path | None = None
         values = dict(data[name]) if isinstance(data[name], dict) else data[name]
         base_part = parts[name]
         if name == "cost" and isinstance(values, dict) and "preset" in values:
-            preset = values["preset"]
-            if not isinstance(preset, str) or preset not in COST_PRESETS:
-                raise ScenarioError(
-                    f"cost.preset: unknown preset {preset!r} (choose from {', '.join(COST_PRESETS)})"
-                )
-            base_part = COST_PRESETS[preset]
+            base_part = preset_cost(values["preset"])
         parts[name] = _build(cls, base_part, name, values)
     reference = s.reference
     if "reference" in data:

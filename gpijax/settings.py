@@ -45,12 +45,18 @@ def control_nodes(lo: float, hi: float, n: int) -> np.ndarray:
     return np.array([(lo + hi) / 2.0]) if n == 1 else np.linspace(lo, hi, n)
 
 
+def control_grid(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``(NV * NW, 2)`` table of every ``(v, ω)`` pair of the nodes ``v`` and ``w``, row
+    ``iv * NW + iw`` (the solver's control index)."""
+    vv, ww = np.meshgrid(v, w, indexing="ij")
+    return np.stack([vv.ravel(), ww.ravel()], axis=-1)
+
+
 def control_table(robot, controls: tuple[int, int]) -> np.ndarray:
     """``(NV * NW, 2)`` table of ``(v, ω)`` over the robot's bounds, row ``iv * NW + iw``."""
     v = control_nodes(robot.v_min, robot.v_max, controls[0])
     w = control_nodes(robot.w_min, robot.w_max, controls[1])
-    vv, ww = np.meshgrid(v, w, indexing="ij")
-    return np.stack([vv.ravel(), ww.ravel()], axis=-1)
+    return control_grid(v, w)
 
 
 @dataclass(frozen=True)
