@@ -172,18 +172,20 @@ class LookupController:
             v = v + excess / (1.0 - self.gamma)
         return v
 
-    def barrier(self, px: np.ndarray, py: np.ndarray, walls: bool = True, theta=None) -> np.ndarray:
+    def barrier(
+        self, px: np.ndarray, py: np.ndarray, walls: bool = True, state=None, theta=None
+    ) -> np.ndarray:
         """``b(p) = clip((z - c(p)) / z, 0, ∞)``: 0 beyond the margin, 1 at an edge, more inside.
 
         ``c`` is the clearance to the nearest obstacle edge (disc, box or polygon), and to the
-        nearest wall with ``walls``,
-        in units of the noise std along that edge's normal (:func:`~gpijax.safety.normalized_clearance`);
-        with headings ``theta`` and ``guard_turning``, the clearance of a step from the present
-        state as the last-resort check sees it (:meth:`~gpijax.safety.SafetyCheck.step_clearance`:
-        a step that closes on an edge is priced for the turning in place its pose then needs).
+        nearest wall with ``walls``, in units of the noise std along that edge's normal
+        (:func:`~gpijax.safety.normalized_clearance`); given the present ``state``, the next
+        headings ``theta`` and ``guard_turning``, the clearance of the step as the last-resort
+        check sees it (:meth:`~gpijax.safety.SafetyCheck.step_clearance`: a step that closes on an
+        edge is priced for the turning in place its pose then needs).
         """
-        if theta is not None and self.guard_turning:
-            c = self.check.step_clearance(self._state, px, py, theta)
+        if theta is not None and state is not None and self.guard_turning:
+            c = self.check.step_clearance(state, px, py, theta)
         else:
             c = normalized_clearance(self.world, px, py, self._stds, walls=walls)
         z = max(self.guard_z, 1e-9)
@@ -197,7 +199,6 @@ class LookupController:
         if state.shape != (3,) or not np.all(np.isfinite(state)):
             raise GpijaxError(f"state must be 3 finite numbers (x, y, theta), got {state.tolist()}")
         e = tracking_error(state, ref[t])
-        self._state = state
         self.steps += 1
         off = bool(self.grid.outside(e))
         self.clamped += off
@@ -227,7 +228,7 @@ class LookupController:
             px = state[0] + step * np.cos(state[2])
             py = state[1] + step * np.sin(state[2])
             th = state[2] + self.dt * controls[:, 1]
-            score = score + self.obstacle_cost * self.barrier(px, py, theta=th)
+            score = score + self.obstacle_cost * self.barrier(px, py, state=state, theta=th)
             if self.guard_ahead > 0 and off and self.world.has_obstacles:
                 # off the grid the value knows no obstacles: look one more full-speed step along
                 # the new heading, so the robot does not park facing an obstacle it cannot back
