@@ -202,6 +202,10 @@ def bench_latency(quick: bool) -> dict:
     ctrls = {
         f"lookup-{m}": LookupController(tab, m) for m in ("nearest", "multilinear", "lookahead")
     }
+    # the one-step guard and check of before the price of turning (2026-12-19), in the same run
+    ctrls["lookup-lookahead one-step guard"] = LookupController(
+        tab, "lookahead", guard_turning=False, turning=False
+    )
     ctrls["cec-ipopt-N10"] = CECController(s, CECSettings(horizon=10))
     for name, c in ctrls.items():
         simulate(s, c, seed=99, steps=5)
