@@ -1,0 +1,75 @@
+"""Which seeds of a stress range make contact: one controller on one scenario, seed by seed.
+
+    python -m benchmarks.stress_seeds SCENARIO gpi|cec [FIRST LAST] [--out F.jsonl]
+
+Runs the package defaults (GPI: the cached 21x21x40 policy served by ``LookupController``; CEC:
+``CECSettings()``) on seeds ``FIRST..LAST-1`` (default 10000..10999, the stress seeds of
+``bench_suite --only stress``) and prints one JSON line: the seeds with a collision or outside step
+(seed, collision steps, outside steps, smallest clearance), the smallest clearance over all, its
+0.1 % quantile over the seeds, and the seconds taken. ``--out`` appends the line to a file. The
+failing seeds are the ones to trace (``gpijax simulate --seeds`` cannot pick a single seed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+
+def stress_seeds(name: str, controller: str, first: int, last: int) -> dict:
+    from gpijax.scenario import load_scenario
+    from gpijax.simulation import simulate
+
+    s = load_scenario(name)
+    if controller == "gpi":
+        from gpijax.cache import solve_cached
+        from gpijax.lookup import LookupController
+        from gpijax.settings import SolverSettings
+
+        tab, _ = solve_cached(s, SolverSettings())
+        ctrl = LookupController(tab)
+    else:
+        from cec import CECController, CECSettings
+
+        ctrl = CECController(s, CECSettings())
+    t0 = time.perf_counter()
+    bad, mins = [], []
+    for seed in range(first, last):
+        sc = simulate(s, ctrl, seed=seed).scores
+        mins.append(sc["min_clearance"])
+        if sc["collision_steps"] or sc["outside_steps"]:
+            bad.append([seed, sc["collision_steps"], sc["outside_steps"], sc["min_clearance"]])
+    return {
+        "scenario": name,
+        "controller": controller,
+        "seeds": [first, last - 1],
+        "contact_seeds": bad,
+        "collision_steps": int(sum(b[1] for b in bad)),
+        "outside_steps": int(sum(b[2] for b in bad)),
+        "min_clearance": float(min(mins)),
+        "q001_clearance": float(np.quantile(mins, 0.001)),
+        "seconds": round(time.perf_counter() - t0),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenario")
+    ap.add_argument("controller", choices=("gpi", "cec"))
+    ap.add_argument("first", type=int, nargs="?", default=10_000)
+    ap.add_argument("last", type=int, nargs="?", default=11_000)
+    ap.add_argument("--out", help="append the JSON line to this file")
+    args = ap.parse_args(argv)
+    line = json.dumps(stress_seeds(args.scenario, args.controller, args.first, args.last))
+    print(line, flush=True)
+    if args.out:
+        with open(args.out, "a") as f:
+            f.write(line + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
