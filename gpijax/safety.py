@@ -239,14 +239,24 @@ def escape_clearance(
     contact during the turn (reflection principle) within about ``2p``. Equal to
     :func:`normalized_clearance` wherever no edge is faced (``T_i = 0``).
     """
+    return position_and_pose_clearance(world, px, py, theta, robot, stds, walls)[1]
+
+
+def position_and_pose_clearance(
+    world, px, py, theta, robot, stds: tuple[float, float], walls: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(normalized_clearance, escape_clearance)`` of the same poses from one
+    :func:`edge_clearances` query (the first equals :func:`normalized_clearance` exactly)."""
     c, nx, ny = edge_clearances(world, px, py, stds, walls=walls)
     if c.shape[-1] == 0:
-        return np.full(c.shape[:-1], np.inf)
+        inf = np.full(c.shape[:-1], np.inf)
+        return inf, inf
     T = turn_steps(
         np.asarray(theta, dtype=float)[..., None], nx, ny, robot.w_min, robot.w_max, robot.dt
     )
-    # an edge far beyond the margin cannot be reached during any turn: only the near ones count
-    return np.min(np.where(c > 0, c / np.sqrt(1.0 + T), c), axis=-1)
+    # an edge beyond the margin is not reached during the turn
+    pose = np.min(np.where(c > 0, c / np.sqrt(1.0 + T), c), axis=-1)
+    return np.min(c, axis=-1), pose
 
 
 @lru_cache(maxsize=32)
@@ -315,11 +325,10 @@ class SafetyCheck:
         place (a random walk of ``√(1 + T)`` stds). Turning where it stands never closes in, so
         ``v = 0`` always keeps the present clearance and the check cannot trap the robot.
         """
-        c = self.clearance(px, py)
         if not self.turning:
-            return c
+            return self.clearance(px, py)
         c_now = float(self.clearance(state[0], state[1]))
-        pose = escape_clearance(self.world, px, py, theta, self.robot, self.stds)
+        c, pose = position_and_pose_clearance(self.world, px, py, theta, self.robot, self.stds)
         return np.where(c < c_now, np.minimum(c, pose), c)
 
     def candidates(self, u) -> np.ndarray:
