@@ -185,9 +185,48 @@ def _stress_section() -> list[Section]:
     return [("Stress: many seeds of every suite scenario" + _tag(quick), body)]
 
 
+#: Columns of the per-seed stress re-runs (``benchmarks/results/stress_seeds.jsonl``).
+STRESS_SEED_COLUMNS = [
+    "scenario",
+    "controller",
+    "seeds",
+    "collision_steps",
+    "outside_steps",
+    "contact_seeds",
+    "min_clearance",
+    "q001_clearance",
+]
+
+
+def _stress_seeds_section() -> list[Section]:
+    """The stress seeds re-run seed by seed (:mod:`benchmarks.stress_seeds`), one line a run."""
+    path = RESULTS / "stress_seeds.jsonl"
+    if not path.exists():
+        return []
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    for r in rows:
+        r["seeds"] = f"{r['seeds'][0]}..{r['seeds'][1]}"
+        r["contact_seeds"] = " ".join(str(c[0]) for c in r["contact_seeds"]) or "none"
+    notes = sorted({r["note"] for r in rows if r.get("note")})
+    body = (
+        "`python -m benchmarks.stress_seeds SCENARIO gpi|cec --out benchmarks/results/"
+        "stress_seeds.jsonl`: the package defaults on the stress seeds, with the seeds that make"
+        " contact."
+        + (f" Notes: {'; '.join(notes)}." if notes else "")
+        + "\n\n"
+        + table(rows, STRESS_SEED_COLUMNS)
+    )
+    return [("Stress re-runs, seed by seed", body)]
+
+
 def _suite_sections() -> list[Section]:
     """The scenario suite: defaults on the reporting seeds, alternatives on the choosing seeds."""
-    return _suite_report_section() + _suite_choose_sections() + _stress_section()
+    return (
+        _suite_report_section()
+        + _suite_choose_sections()
+        + _stress_section()
+        + _stress_seeds_section()
+    )
 
 
 #: Results whose machine heads the report: the first of these that was run.
