@@ -184,7 +184,9 @@ def normalized_clearance(
     ``p``, :func:`gpijax.shapes.signed_distance_and_normal`), ``σ_n = sqrt(σ_x² n_x² + σ_y² n_y²)``;
     for the walls (with ``walls``) ``(p_x − x_0)/σ_x`` and so on.
     Negative inside an obstacle or outside the workspace; ``inf`` with nothing to measure.
-    Vectorised over ``px``, ``py``.
+    Vectorised over ``px``, ``py``. Equal, value for value, to the minimum of
+    :func:`edge_clearances` (the same operations), which it does not call: on the lookup's hot
+    path the running minimum is 1.5x faster than stacking every edge (measured 2026-12-19).
     """
     sx, sy = stds
     px, py = np.asarray(px, dtype=float), np.asarray(py, dtype=float)
