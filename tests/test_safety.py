@@ -252,3 +252,21 @@ def test_check_does_not_drive_up_to_an_edge_it_faces():
         assert chk(state, (0.0, w)) == (pytest.approx(np.array([0.0, w])), False)
     # the one-step rule alone (turning=False) lets the same step through
     assert SafetyCheck(world, Robot(), 1e-6, turning=False)(state, (0.3, 0.0))[1] is False
+
+
+@pytest.mark.parametrize("name", ["default", "slippery-slow", "warehouse-aisle"])
+def test_edge_clearances_minimum_is_the_normalized_clearance(name):
+    """The per-edge clearances' minimum equals normalized_clearance value for value (the two are
+    kept as twins for speed), at random points inside and outside the workspace, discs and shapes."""
+    from gpijax.safety import position_stds
+    from gpijax.scenario import load_scenario
+
+    s = load_scenario(name)
+    stds = position_stds(s.robot)
+    px, py = np.random.default_rng(7).uniform(-3.3, 3.3, (2, 4000))
+    c, _, _ = edge_clearances(s.world, px, py, stds)
+    assert np.array_equal(c.min(-1), normalized_clearance(s.world, px, py, stds))
+    assert np.array_equal(
+        edge_clearances(s.world, px, py, stds, walls=False)[0].min(-1),
+        normalized_clearance(s.world, px, py, stds, walls=False),
+    )
