@@ -83,6 +83,7 @@ import numpy as np
 
 from . import shapes
 from .errors import GpijaxError
+from .settings import control_grid
 
 #: The default per-step contact probability of both controllers.
 CONTACT_PROBABILITY = 1e-6
@@ -310,9 +311,7 @@ class SafetyCheck:
         self.hi = np.array([robot.v_max, robot.w_max], dtype=float)
         self.scale = np.maximum(self.hi - self.lo, 1e-9)
         self.speeds = np.linspace(robot.v_min, robot.v_max, n)
-        w = np.linspace(robot.w_min, robot.w_max, n)
-        vv, ww = np.meshgrid(self.speeds, w, indexing="ij")
-        self.grid = np.stack([vv.ravel(), ww.ravel()], -1)
+        self.grid = control_grid(self.speeds, np.linspace(robot.w_min, robot.w_max, n))
 
     def clearance(self, px, py) -> np.ndarray:
         """:func:`normalized_clearance` of this robot's noise in this world."""
