@@ -126,7 +126,6 @@ class LookupController:
             self.obstacle_cost = table.settings.obstacle_cost
         except PolicyFileError:  # a table without readable settings: the defaults' cost
             self.obstacle_cost = SolverSettings().obstacle_cost
-        self.robot = sc.robot
         self.guard_turning = bool(guard_turning)
         if turning is None:
             turning = mode == "lookahead" and guard and self.guard_turning
@@ -185,7 +184,7 @@ class LookupController:
         edge is priced for the turning in place its pose then needs).
         """
         if theta is not None and state is not None and self.guard_turning:
-            c = self.check.step_clearance(state, px, py, theta)
+            c = self.check.step_clearance(state, px, py, theta, turning=True)
         else:
             c = normalized_clearance(self.world, px, py, self._stds, walls=walls)
         z = max(self.guard_z, 1e-9)

@@ -317,7 +317,7 @@ class SafetyCheck:
         """:func:`normalized_clearance` of this robot's noise in this world."""
         return normalized_clearance(self.world, px, py, self.stds)
 
-    def step_clearance(self, state, px, py, theta) -> np.ndarray:
+    def step_clearance(self, state, px, py, theta, turning: bool | None = None) -> np.ndarray:
         """The clearance the check keeps for next poses ``(p', θ')`` from ``state``.
 
         The normalised clearance of ``p'``; where the step closes on an obstacle or wall
@@ -325,8 +325,9 @@ class SafetyCheck:
         is smaller: a robot may not drive up to an edge it would then have to turn away from in
         place (a random walk of ``√(1 + T)`` stds). Turning where it stands never closes in, so
         ``v = 0`` always keeps the present clearance and the check cannot trap the robot.
+        ``turning``: price the turning or not for this call (default: the check's own setting).
         """
-        if not self.turning:
+        if not (self.turning if turning is None else turning):
             return self.clearance(px, py)
         c_now = float(self.clearance(state[0], state[1]))
         c, pose = position_and_pose_clearance(self.world, px, py, theta, self.robot, self.stds)
@@ -370,9 +371,12 @@ class SafetyCheck:
         """``(u, False)`` if ``u`` passes, else ``(replacement, True)`` (module docstring)."""
         state = np.asarray(state, dtype=float)
         u = np.clip(np.asarray(u, dtype=float), self.lo, self.hi)
-        if self.passes(state, u):
+        c_u = float(self.step_clearance(state, *self.next_pose(state, u)))
+        if c_u >= self.z - 1e-12:
             return u, False
-        need = self.required(state, u)
+        need = self.required(state, u)  # as in passes(), computed once
+        if c_u >= need - 1e-12:
+            return u, False
         cand = self.candidates(u)
         cx, cy, cth = self.next_pose(state, cand)
         c = self.step_clearance(state, cx, cy, cth)
