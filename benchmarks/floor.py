@@ -128,10 +128,14 @@ def _start_state(scenario: Scenario, alpha0: float) -> np.ndarray:
     return x0
 
 
-def replay(scenario: Scenario, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Apply ``controls`` (clipped) noise-free from the start, as ``simulate`` does; score it.
+def replay(
+    scenario: Scenario, controls: np.ndarray, noise: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Apply ``controls`` (clipped) from the start, as ``simulate`` does; score it.
 
-    Returns ``(states (K + 1, 3), clipped controls (K, 2), scores)``.
+    ``noise``: ``(K, 3)`` motion noise ``w_k`` added at step k exactly as ``simulate`` adds it
+    (``unicycle_step(x_k, u_k, Δ, noise=w_k)``; e.g. :func:`gpijax.simulation.episode_noise`);
+    None replays noise-free. Returns ``(states (K + 1, 3), clipped controls (K, 2), scores)``.
     """
     rb = scenario.robot
     u = np.clip(np.asarray(controls, dtype=float), rb.u_lower, rb.u_upper)
@@ -139,7 +143,7 @@ def replay(scenario: Scenario, controls: np.ndarray) -> tuple[np.ndarray, np.nda
     x = np.zeros((K + 1, 3))
     x[0] = unicycle_step(np.asarray(scenario.episode.start, dtype=float), np.zeros(2), 0.0)
     for k in range(K):
-        x[k + 1] = unicycle_step(x[k], u[k], rb.dt)
+        x[k + 1] = unicycle_step(x[k], u[k], rb.dt, noise=None if noise is None else noise[k])
     refs = scenario.reference_at(np.arange(K + 1))
     return x, u, score_episode(x, refs, scenario.world)
 
@@ -174,10 +178,19 @@ def with_one_step_of_noise(
     return total
 
 
-def _build(scenario: Scenario, refs: np.ndarray, x0: np.ndarray, margin: float, max_iter: int):
+def _build(
+    scenario: Scenario,
+    refs: np.ndarray,
+    x0: np.ndarray,
+    margin: float,
+    max_iter: int,
+    noise: np.ndarray | None = None,
+):
     """Cold and warm-start NLP solvers and their bounds; the parameter is ``ε``.
 
     Decision vector: ``vec(X (3, K+1))`` then ``vec(U (2, K))`` (column-major, state by state).
+    ``noise`` (``(K, 3)``, the bound's known ``w_k``) is added to every step's Euler update:
+    ``x_{k+1} = f(x_k, u_k) + w_k``; None (the floor) adds nothing.
     """
     K = scenario.episode.steps
     rb, world = scenario.robot, scenario.world
@@ -193,6 +206,8 @@ def _build(scenario: Scenario, refs: np.ndarray, x0: np.ndarray, margin: float, 
     for k in range(K):
         xk, uk = X[:, k], U[:, k]
         nxt = xk + rb.dt * ca.vertcat(uk[0] * ca.cos(xk[2]), uk[0] * ca.sin(xk[2]), uk[1])
+        if noise is not None:
+            nxt = nxt + ca.DM(noise[k])
         g.append(X[:, k + 1] - nxt)
         lbg += [0.0] * 3
         ubg += [0.0] * 3
@@ -240,22 +255,33 @@ def _build(scenario: Scenario, refs: np.ndarray, x0: np.ndarray, margin: float, 
     return cold, hot, bounds
 
 
+def _reference_guess(scenario: Scenario, refs: np.ndarray, x0: np.ndarray) -> tuple:
+    """The ``reference`` guess: states on the reference, controls from its finite differences."""
+    rb = scenario.robot
+    X = refs.copy()
+    X[0] = x0
+    d = np.diff(refs, axis=0)
+    U = np.stack([np.hypot(d[:, 0], d[:, 1]) / rb.dt, d[:, 2] / rb.dt], axis=1)
+    return X, np.clip(U, rb.u_lower, rb.u_upper)
+
+
+def _run_guess(states: np.ndarray, controls: np.ndarray, x0: np.ndarray) -> tuple:
+    """A closed-loop run as a guess: its heading unwrapped along the run from ``x0``'s branch."""
+    X = np.array(states, dtype=float)
+    X[:, 2] = np.unwrap(X[:, 2])
+    X[:, 2] += x0[2] - X[0, 2]
+    return X, np.array(controls, dtype=float)
+
+
 def _initial_guesses(scenario: Scenario, refs: np.ndarray, x0: np.ndarray) -> dict:
     """``{name: (X (K+1, 3), U (K, 2))}`` for every name in :data:`INITS`."""
-    rb = scenario.robot
     K = scenario.episode.steps
-    # (a) on the reference, controls from its finite differences
-    Xa = refs.copy()
-    Xa[0] = x0
-    d = np.diff(refs, axis=0)
-    Ua = np.stack([np.hypot(d[:, 0], d[:, 1]) / rb.dt, d[:, 2] / rb.dt], axis=1)
-    Ua = np.clip(Ua, rb.u_lower, rb.u_upper)
-    # (b) noise-free rollout of the proportional controller, heading unwrapped from x0
+    # the noise-free rollout of the proportional controller
     ep = simulate(scenario, SimpleController(scenario), noise=False, steps=K)
-    Xb = ep.states.copy()
-    Xb[:, 2] = np.unwrap(Xb[:, 2])
-    Xb[:, 2] += x0[2] - Xb[0, 2]
-    return {"reference": (Xa, Ua), "simple": (Xb, ep.controls.copy())}
+    return {
+        "reference": _reference_guess(scenario, refs, x0),
+        "simple": _run_guess(ep.states, ep.controls, x0),
+    }
 
 
 def _shape_depths(scenario: Scenario) -> np.ndarray:
@@ -288,8 +314,10 @@ def _stage_bounds(bounds: dict, scenario: Scenario, margin: float, scale: float)
     return {**bounds, "lbg": lbg}
 
 
-def _solve_path(scenario, margin, cold, hot, bounds, w, path) -> tuple[list[dict], tuple | None]:
-    """Run one continuation path from the guess ``w``.
+def _solve_path(
+    scenario, margin, cold, hot, bounds, w, path, noise=None
+) -> tuple[list[dict], tuple | None]:
+    """Run one continuation path from the guess ``w``; replay with ``noise`` (None: none).
 
     Returns the per-stage records and the best full-obstacle stage as
     ``(rank, controls, scores, stage)`` (None if no stage had the full discs).
@@ -317,7 +345,7 @@ def _solve_path(scenario, margin, cold, hot, bounds, w, path) -> tuple[list[dict
         if scale != 1.0:
             continue
         Xs = w[:nX].reshape(K + 1, 3)
-        xs, us, scores = replay(scenario, w[nX:].reshape(K, 2))
+        xs, us, scores = replay(scenario, w[nX:].reshape(K, 2), noise)
         d = xs - Xs
         d[:, 2] = (d[:, 2] + np.pi) % TWO_PI - np.pi
         stage["tracking_error"] = scores["tracking_error"]
@@ -328,6 +356,42 @@ def _solve_path(scenario, margin, cold, hot, bounds, w, path) -> tuple[list[dict
         if best is None or rank < best[0]:
             best = (rank, us, scores, stage)
     return stages, best
+
+
+def _search(scenario, margin, solvers, starts, noise=None) -> tuple[tuple | None, dict]:
+    """Every start along its continuation paths; the best full-obstacle stage of them all.
+
+    ``solvers``: ``(cold, hot, bounds)`` of :func:`_build`; ``starts``: ``(guess name, (X, U),
+    path names)``, the ``grow`` path skipped in a world without obstacles; ``noise``: the replay's.
+    Returns ``(best, inits)``: ``best = (rank, "<guess>/<path>", controls, scores, objective,
+    replay_gap)`` (None if no stage had the full obstacles), ``inits`` one record per candidate
+    (:func:`floor_plan`).
+    """
+    cold, hot, bounds = solvers
+    inits: dict[str, dict] = {}
+    best: tuple | None = None
+    for guess, (Xg, Ug), paths in starts:
+        w0 = np.clip(np.concatenate([Xg.ravel(), Ug.ravel()]), bounds["lbx"], bounds["ubx"])
+        for pname in paths:
+            if pname == "grow" and not scenario.world.has_obstacles:
+                continue
+            name = f"{guess}/{pname}"
+            t0 = time.perf_counter()
+            stages, own = _solve_path(scenario, margin, cold, hot, bounds, w0, PATHS[pname], noise)
+            last = stages[-1]
+            inits[name] = {
+                "status": last["status"],
+                "success": last["success"],
+                "iterations": sum(st["iterations"] for st in stages),
+                "tracking_error": own[2]["tracking_error"] if own else math.inf,
+                "collision_steps": own[2]["collision_steps"] if own else -1,
+                "best_eps": own[3]["eps"] if own else None,
+                "seconds": time.perf_counter() - t0,
+                "stages": stages,
+            }
+            if own is not None and (best is None or own[0] < best[0]):
+                best = (own[0], name, own[1], own[2], own[3]["objective"], own[3]["replay_gap"])
+    return best, inits
 
 
 def floor_plan(scenario: Scenario, margin: float = 0.1, max_iter: int = 3000) -> dict:
@@ -350,30 +414,8 @@ def floor_plan(scenario: Scenario, margin: float = 0.1, max_iter: int = 3000) ->
     t_all = time.perf_counter()
     cold, hot, bounds = _build(scenario, refs, x0, margin, max_iter)
     guesses = _initial_guesses(scenario, refs, x0)
-    inits: dict[str, dict] = {}
-    best: tuple | None = None
-    for guess in INITS:
-        Xg, Ug = guesses[guess]
-        w0 = np.clip(np.concatenate([Xg.ravel(), Ug.ravel()]), bounds["lbx"], bounds["ubx"])
-        for pname, path in PATHS.items():
-            if pname == "grow" and not scenario.world.has_obstacles:
-                continue
-            name = f"{guess}/{pname}"
-            t0 = time.perf_counter()
-            stages, own = _solve_path(scenario, margin, cold, hot, bounds, w0, path)
-            last = stages[-1]
-            inits[name] = {
-                "status": last["status"],
-                "success": last["success"],
-                "iterations": sum(st["iterations"] for st in stages),
-                "tracking_error": own[2]["tracking_error"] if own else math.inf,
-                "collision_steps": own[2]["collision_steps"] if own else -1,
-                "best_eps": own[3]["eps"] if own else None,
-                "seconds": time.perf_counter() - t0,
-                "stages": stages,
-            }
-            if own is not None and (best is None or own[0] < best[0]):
-                best = (own[0], name, own[1], own[2], own[3]["objective"], own[3]["replay_gap"])
+    starts = [(guess, guesses[guess], tuple(PATHS)) for guess in INITS]
+    best, inits = _search(scenario, margin, (cold, hot, bounds), starts)
     assert best is not None
     _, name, us, scores, obj, gap = best
     return {

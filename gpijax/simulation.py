@@ -46,6 +46,18 @@ class EpisodeResult:
     seed: int | None = None
 
 
+def episode_noise(scenario: Scenario, seed: int | None, steps: int | None = None) -> np.ndarray:
+    """The ``(K, 3)`` motion noise ``w_k`` that :func:`simulate` applies on ``seed``.
+
+    ``w_k = σ ⊙ z_k`` with ``z`` drawn up front, ``numpy.random.default_rng(seed).normal(size=(K,
+    3))``, and ``σ`` the robot's ``noise_std``; step k moves the robot to
+    ``unicycle_step(x_k, u_k, Δ, noise=w_k)``, the Euler step plus ``w_k``, heading wrapped after.
+    """
+    K = scenario.episode.steps if steps is None else steps
+    z = np.random.default_rng(seed).normal(0.0, 1.0, size=(K, 3))
+    return z * np.asarray(scenario.robot.noise_std)
+
+
 def simulate(
     scenario: Scenario,
     controller: Controller,
@@ -65,11 +77,7 @@ def simulate(
     K = scenario.episode.steps if steps is None else steps
     rb = scenario.robot
     ref = scenario.reference_at(np.arange(K + 1))
-    w = (
-        np.random.default_rng(seed).normal(0.0, 1.0, size=(K, 3)) * np.asarray(rb.noise_std)
-        if noise
-        else np.zeros((K, 3))
-    )
+    w = episode_noise(scenario, seed, K) if noise else np.zeros((K, 3))
     if hasattr(controller, "reset"):
         controller.reset()
     x = np.zeros((K + 1, 3))
