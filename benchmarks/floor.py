@@ -1,6 +1,9 @@
 r"""The physical floor of a scenario: the best noise-free whole-episode plan, with perfect foresight.
 
     python -m benchmarks.floor [--scenario NAME,...] [--margin 0.1] [--force]
+    python -m benchmarks.floor --bound [--seeds 100..119] [--scenario NAME,...] [--force]
+
+(the second: the perfect-information bound of each seed, "The perfect-information bound" below)
 
 A plan that knows the whole reference in advance and meets no noise is what a feedback controller
 under noise can at best approach: its headline score is the *floor* the controllers of a scenario
@@ -64,6 +67,65 @@ replayed from the start through :func:`gpijax.dynamics.unicycle_step` without no
 Results are cached as JSON under ``benchmarks/results/floor/<key>.json``, the key being a SHA-256
 of the whole scenario (table references by their rows, not their path), the margin, the iteration
 cap and :data:`FLOOR_VERSION`.
+
+The perfect-information bound
+-----------------------------
+
+The floor knows the reference in advance but meets no noise. The *bound* of a seed (:func:`bound_plan`)
+also knows that seed's realised noise in advance, ``w_k = σ ⊙ z_k`` with ``z`` of
+``numpy.random.default_rng(seed).normal(size=(K, 3))`` (:func:`gpijax.simulation.episode_noise`,
+what :func:`~gpijax.simulation.simulate` draws), and is the same program with the dynamics exactly
+as ``simulate`` applies them, ``unicycle_step(x_k, u_k, Δ, noise=w_k)``:
+
+.. math::
+
+    x_{k+1} = x_k + Δ (v_k \cos θ_k, v_k \sin θ_k, ω_k) + w_k ,
+
+with no margin (``m = 0``: discs ``‖p_k − c_j‖ ≥ r_j + δ``, boxes and polygons ``s_j(p_k) ≥ δ``),
+the workspace shrunk by ``δ`` and the same control bounds (``simulate`` clips the controls to
+them). ``simulate`` wraps θ after adding ``w_k``; the program's θ is unwrapped, which changes
+neither ``cos θ``, ``sin θ`` nor the score.
+
+*Why it bounds.* A causal controller's closed loop on that seed is one control sequence
+``u_k = π_k(x_0, …, x_k)`` whose states satisfy exactly these dynamics; if it has no collision
+steps it is feasible for the bound's program (up to the guard ``δ`` and, near the vertices of boxes
+and polygons, the smoothing of ``s_j``), so its tracking error is at least the program's minimum.
+What a controller scores above the bound on a seed is thus the most any controller, however
+clever, could still gain there; the bound minus the floor at ``m = 0`` is what the noise costs even
+with perfect foresight. Two caveats make the computed bound an estimate, not a proof: IPOPT finds
+local optima (the bound is the best plan found, an upper estimate of the minimum), and the smooth
+margin of boxes and polygons is conservative by up to :data:`SHAPE_SMOOTHING` near their vertices.
+To keep it honest against the controllers measured, every closed loop passed in (``runs``) and the
+closed loop of :class:`~gpijax.controllers.SimpleController` on that seed are candidates
+themselves where collision-free (``<run>/closed-loop``): **the bound is never above the score of
+a collision-free closed loop passed in on that seed**, and ``nlp_improved`` (with each run's
+``nlp_gain``) says separately whether the program beat them.
+
+*Candidates.* ``reference`` (as the floor's) and ``simple`` (the closed loop of the proportional
+controller on that seed, which satisfies the noisy dynamics exactly), each along both paths of
+:data:`PATHS`; every passed-in run (states and controls of a closed loop on that seed, e.g. the
+default GPI and CEC) along :data:`RUN_PATHS`; and the collision-free closed loops themselves. The
+winner is the candidate whose replay, the clipped controls applied by ``unicycle_step(..., noise=
+w_k)`` from the start and scored by :func:`gpijax.scores.score_episode` exactly as ``simulate``
+scores, is best (collision-free first). A passed-in run whose controls so replayed do not give its
+states (:data:`RUN_REPLAY_TOL`) is not a closed loop of that seed, and is refused.
+
+With ``w = 0`` the program is the floor's at ``m = 0`` and so are its guesses and paths (the
+``simple`` closed loop without noise is the floor's ``simple`` guess): the bound of a noise-free
+robot is the floor at margin 0 (tested to 1e-9; identical on the short episodes tried).
+
+Bounds are cached as JSON under ``benchmarks/results/bound/<key>.json``, the whole result (the
+runs' scores included), the key a SHA-256 of the scenario (as the floor's), the seed, the
+iteration cap, :data:`BOUND_VERSION`, :data:`FLOOR_VERSION` and each passed-in run's name and the
+SHA-256 of its controls (:func:`bound_key`): a controller that changes makes a new entry.
+
+``--bound`` runs, for every scenario named (default: the suite, :data:`gpijax.scenarios.SUITE`)
+and every seed, the package-default GPI and CEC controllers
+(:func:`benchmarks.bench_suite.default_controllers`), the bound of the seed warm-started from both
+closed loops, and writes ``benchmarks/results/suite_bound.json``: per scenario the bound's mean
+over the seeds, the floor (0.1 m, the suite's) and the floor at 0 m, and per controller its mean
+tracking error, the mean of its per-seed ratios to the bound and the ratio of the means, with
+every seed's figures (:func:`bound_suite`).
 """
 
 from __future__ import annotations
@@ -86,7 +148,7 @@ from gpijax.scenario import Scenario, load_scenario
 from gpijax.scenario_toml import dumps_toml, to_dict
 from gpijax.scores import score_episode
 from gpijax.shapes import smooth_margin
-from gpijax.simulation import simulate
+from gpijax.simulation import episode_noise, simulate
 
 from .common import RESULTS, table, write_result
 
@@ -107,6 +169,18 @@ GUARD = 1e-6
 SHAPE_SMOOTHING = 0.01
 #: Initial guesses, and continuation paths from each (see the module docstring).
 INITS = ("reference", "simple")
+#: Bump when anything that changes a bound's numbers changes (besides :data:`FLOOR_VERSION`).
+BOUND_VERSION = "bound-1"
+#: Folder of the cached perfect-information bounds, one JSON file per (scenario, seed, runs).
+BOUND_DIR = RESULTS / "bound"
+#: The bound's disc, box and polygon margin: none (only the guard :data:`GUARD`).
+BOUND_MARGIN = 0.0
+#: Continuation paths of the bound from a passed-in closed-loop run (the ``reference`` and
+#: ``simple`` guesses take every path of :data:`PATHS`).
+RUN_PATHS = ("direct", "grow")
+#: Largest difference between a passed-in run's states and the replay of its controls with the
+#: seed's noise (:func:`replay`): beyond it the run is not a closed loop of that seed.
+RUN_REPLAY_TOL = 1e-9
 PATHS: dict[str, tuple[tuple[float, float], ...]] = {
     "direct": tuple((1.0, e) for e in EPS_SCHEDULE),
     "grow": tuple((s, EPS_SCHEDULE[0]) for s in GROW) + tuple((1.0, e) for e in EPS_SCHEDULE[1:]),
@@ -437,17 +511,31 @@ def floor_plan(scenario: Scenario, margin: float = 0.1, max_iter: int = 3000) ->
     }
 
 
-def floor_key(scenario: Scenario, margin: float, max_iter: int = 3000) -> str:
-    """SHA-256 of the scenario without ``[cost]`` (a table reference by its rows), margin, cap and
-    version: the floor minimises the headline metric, whatever the controllers' cost weights."""
+def _scenario_blob(scenario: Scenario) -> dict:
+    """The scenario as a dict without ``[cost]``, a table reference by its rows (not its path)."""
     d = to_dict(scenario)
     d.pop("cost")
     if scenario.reference.kind == "table":
         d["reference"] = {"kind": "table", "rows": [list(r) for r in scenario.reference.rows]}
-    blob = {"scenario": d, "margin": float(margin), "max_iter": max_iter, "version": FLOOR_VERSION}
+    return d
+
+
+def _sha256(blob: dict) -> str:
     return hashlib.sha256(
         json.dumps(blob, sort_keys=True, separators=(",", ":")).encode()
     ).hexdigest()
+
+
+def floor_key(scenario: Scenario, margin: float, max_iter: int = 3000) -> str:
+    """SHA-256 of the scenario without ``[cost]`` (a table reference by its rows), margin, cap and
+    version: the floor minimises the headline metric, whatever the controllers' cost weights."""
+    blob = {
+        "scenario": _scenario_blob(scenario),
+        "margin": float(margin),
+        "max_iter": max_iter,
+        "version": FLOOR_VERSION,
+    }
+    return _sha256(blob)
 
 
 def floor_cached(
@@ -474,6 +562,169 @@ def floor_cached(
     result = floor_plan(scenario, margin, max_iter)
     record = {
         "floor_version": FLOOR_VERSION,
+        "key": key,
+        "scenario_toml": dumps_toml(scenario),
+        "result": result,
+    }
+    atomic_write_text(path, json.dumps(record, indent=1))
+    return {**result, "key": key, "cached": False}
+
+
+def _states_controls(run) -> tuple[np.ndarray, np.ndarray]:
+    """``(states (K + 1, 3), controls (K, 2))`` of a run: an :class:`~gpijax.simulation.EpisodeResult`
+    or a pair."""
+    states, controls = (run.states, run.controls) if hasattr(run, "states") else run
+    return np.asarray(states, dtype=float), np.asarray(controls, dtype=float)
+
+
+def _scores_of(scores: dict) -> dict:
+    return {
+        "tracking_error": scores["tracking_error"],
+        "position_error": scores["position_error"],
+        "heading_error": scores["heading_error"],
+        "min_clearance": scores["min_clearance"],
+        "collision_steps": scores["collision_steps"],
+        "outside_steps": scores.get("outside_steps", 0),
+        "collides": scores["collision_steps"] > 0,
+    }
+
+
+def bound_plan(
+    scenario: Scenario, seed: int, runs: dict | None = None, max_iter: int = 3000
+) -> dict:
+    r"""The perfect-information bound of ``scenario`` on ``seed`` (module docstring, "The bound").
+
+    The floor's NLP with the seed's noise :func:`~gpijax.simulation.episode_noise` in the
+    dynamics, margin :data:`BOUND_MARGIN`, solved from the ``reference`` guess, the closed loop of
+    :class:`~gpijax.controllers.SimpleController` on that seed (``simple``) and every run of
+    ``runs``, each along its continuation paths (:data:`PATHS`; :data:`RUN_PATHS` for ``runs``);
+    the closed loops themselves are candidates too (``<name>/closed-loop``, where collision-free).
+
+    Args:
+        scenario: the problem (its ``episode.steps`` and ``robot.noise_std`` included).
+        seed: the noise seed, as :func:`~gpijax.simulation.simulate` takes it.
+        runs: ``{name: run}``, each run an :class:`~gpijax.simulation.EpisodeResult` of
+            ``simulate(scenario, controller, seed=seed)`` or a pair ``(states (K + 1, 3),
+            controls (K, 2))`` of one; a run whose controls, replayed with the seed's noise, do
+            not give its states (within :data:`RUN_REPLAY_TOL`) is an error.
+        max_iter: IPOPT's iteration cap per stage.
+
+    Returns:
+        The winner's replayed scores (``tracking_error``, ``position_error``, ``heading_error``,
+        ``min_clearance``, ``collision_steps``, ``outside_steps``, ``collides``) and
+        ``controls`` (``(K, 2)`` list); ``init`` (the winner, ``"<guess>/<path>"`` or
+        ``"<run>/closed-loop"``); ``nlp_improved`` (whether an NLP solve won); ``nlp`` (the
+        best NLP candidate's scores, ``init``, ``objective`` and ``replay_gap``); ``runs``
+        (per closed loop, ``simple`` included: its scores and ``nlp_gain``, its tracking error
+        minus the best collision-free NLP candidate's, positive where the NLP improved on it);
+        ``inits`` (per NLP candidate, as :func:`floor_plan`); ``seed``, ``margin``, ``steps``,
+        ``noise_std`` and ``solve_s``.
+    """
+    K = scenario.episode.steps
+    noise = episode_noise(scenario, seed, K)
+    refs = _episode_refs(scenario)
+    x0 = _start_state(scenario, refs[0, 2])
+    t_all = time.perf_counter()
+    simple = simulate(scenario, SimpleController(scenario), seed=seed, steps=K)
+    closed_loops = {"simple": simple, **(runs or {})}
+    starts = [("reference", _reference_guess(scenario, refs, x0), tuple(PATHS))]
+    own: dict[str, dict] = {}
+    best: tuple | None = None
+    for name, run in closed_loops.items():
+        states, controls = _states_controls(run)
+        xs, us, scores = replay(scenario, controls, noise)
+        d = xs - states
+        d[:, 2] = wrap_angle(d[:, 2])
+        gap = float(np.max(np.abs(d)))
+        if gap > RUN_REPLAY_TOL:
+            raise ValueError(
+                f"run {name!r} is not a closed loop of seed {seed} on this scenario: its controls"
+                f" replayed with that seed's noise are {gap:.3g} away from its states"
+            )
+        own[name] = _scores_of(scores)
+        rank = (scores["collision_steps"] > 0, scores["tracking_error"])
+        if best is None or rank < best[0]:
+            best = (rank, f"{name}/closed-loop", us, scores, None, 0.0)
+        paths = tuple(PATHS) if name == "simple" else RUN_PATHS
+        starts.append((name, _run_guess(states, controls, x0), paths))
+    solvers = _build(scenario, refs, x0, BOUND_MARGIN, max_iter, noise)
+    nlp, inits = _search(scenario, BOUND_MARGIN, solvers, starts, noise)
+    assert best is not None and nlp is not None
+    nlp_free = not nlp[3]["collision_steps"]
+    for rec in own.values():
+        rec["nlp_gain"] = rec["tracking_error"] - nlp[3]["tracking_error"] if nlp_free else None
+    nlp_improved = nlp[0] < best[0]
+    if nlp_improved:
+        best = nlp
+    _, name, us, scores, _, _ = best
+    return {
+        **_scores_of(scores),
+        "init": name,
+        "nlp_improved": bool(nlp_improved),
+        "nlp": {
+            **_scores_of(nlp[3]),
+            "init": nlp[1],
+            "objective": nlp[4],
+            "replay_gap": nlp[5],
+        },
+        "runs": own,
+        "inits": inits,
+        "seed": int(seed),
+        "margin": BOUND_MARGIN,
+        "steps": K,
+        "noise_std": [float(s) for s in scenario.robot.noise_std],
+        "solve_s": time.perf_counter() - t_all,
+        "controls": us.tolist(),
+    }
+
+
+def _controls_sha(run) -> str:
+    """SHA-256 of a run's controls as float64 (the run's states follow from them and the seed)."""
+    controls = np.ascontiguousarray(_states_controls(run)[1], dtype=np.float64)
+    return hashlib.sha256(controls.tobytes()).hexdigest()
+
+
+def bound_key(scenario: Scenario, seed: int, runs: dict | None = None, max_iter: int = 3000) -> str:
+    """SHA-256 of the scenario (as :func:`floor_key`), the seed, the cap, :data:`BOUND_VERSION`,
+    :data:`FLOOR_VERSION` and each passed-in run's name and controls (:func:`_controls_sha`): a
+    changed controller is a new key."""
+    blob = {
+        "scenario": _scenario_blob(scenario),
+        "seed": int(seed),
+        "max_iter": max_iter,
+        "version": BOUND_VERSION,
+        "floor_version": FLOOR_VERSION,
+        "runs": {name: _controls_sha(run) for name, run in (runs or {}).items()},
+    }
+    return _sha256(blob)
+
+
+def bound_cached(
+    scenario: Scenario,
+    seed: int,
+    runs: dict | None = None,
+    max_iter: int = 3000,
+    force: bool = False,
+    cache_dir: str | Path | None = None,
+) -> dict:
+    """:func:`bound_plan`, computed once per :func:`bound_key` and kept as JSON in ``cache_dir``
+    (default :data:`BOUND_DIR`): the whole result, runs' scores included, not just the NLP's.
+
+    The returned dict has ``cached`` and ``key`` besides the fields of :func:`bound_plan`;
+    ``force`` recomputes and overwrites.
+    """
+    key = bound_key(scenario, seed, runs, max_iter)
+    path = Path(cache_dir if cache_dir is not None else BOUND_DIR) / f"{key}.json"
+    if not force and path.exists():
+        try:
+            data = json.loads(path.read_text())
+            if data.get("bound_version") == BOUND_VERSION and data.get("key") == key:
+                return {**data["result"], "key": key, "cached": True}
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # unreadable cache entry: recompute
+    result = bound_plan(scenario, seed, runs, max_iter)
+    record = {
+        "bound_version": BOUND_VERSION,
         "key": key,
         "scenario_toml": dumps_toml(scenario),
         "result": result,
