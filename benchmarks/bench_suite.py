@@ -85,6 +85,27 @@ def _policy(scenario, settings: dict):
     return tab, time.perf_counter() - t0
 
 
+def default_controllers(scenario, only: str = "") -> dict:
+    """The package-default controllers on ``scenario``: ``{"gpi": LookupController, "cec":
+    CECController}``, built from the ``default`` entries of :data:`GPI_VARIANTS` and
+    :data:`CEC_VARIANTS` (which change nothing of the scenario); ``only`` (``"gpi"`` or ``"cec"``)
+    keeps that one. The GPI policy comes from the cache (:func:`_policy`)."""
+    from cec import CECController, CECSettings
+    from gpijax.lookup import LookupController
+
+    out = {}
+    if only != "cec":
+        sets, settings, lookup = GPI_VARIANTS["default"]
+        assert not sets, "the default GPI entry changes the scenario"
+        tab, _ = _policy(scenario, settings)
+        out["gpi"] = LookupController(tab, **lookup)
+    if only != "gpi":
+        sets, kw = CEC_VARIANTS["default"]
+        assert not sets, "the default CEC entry changes the scenario"
+        out["cec"] = CECController(scenario, CECSettings(**kw))
+    return out
+
+
 def _floor(scenario) -> float:
     from benchmarks.floor import floor_cached
 
@@ -299,8 +320,6 @@ def _stress_row(name: str, controller: str, world, episodes: list) -> dict:
 
 def bench_stress(quick: bool) -> dict:
     """Both controllers' defaults on many seeds of every suite scenario (module docstring)."""
-    from cec import CECController, CECSettings
-    from gpijax.lookup import LookupController
     from gpijax.scenario import load_scenario
     from gpijax.scenarios import SUITE
     from gpijax.simulation import simulate
@@ -312,13 +331,7 @@ def bench_stress(quick: bool) -> dict:
     rows = []
     for name in names:
         s = load_scenario(name)
-        makers = []
-        if only != "cec":
-            tab, _ = _policy(s, {})
-            makers.append(("gpi", LookupController(tab)))
-        if only != "gpi":
-            makers.append(("cec", CECController(s, CECSettings())))
-        for label, ctrl in makers:
+        for label, ctrl in default_controllers(s, only).items():
             t0 = time.perf_counter()
             eps = [simulate(s, ctrl, seed=seed) for seed in seeds]
             row = _stress_row(name, label, s.world, eps)
