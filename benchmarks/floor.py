@@ -733,20 +733,182 @@ def bound_cached(
     return {**result, "key": key, "cached": False}
 
 
-def _merge_rows(rows: list[dict], margin: float, order: tuple[str, ...]) -> list[dict]:
-    """``rows`` plus the other scenarios of an earlier ``floor.json`` of the same margin/version."""
-    path = RESULTS / "floor.json"
+def _merge_rows(rows: list[dict], name: str, same: dict, order: tuple[str, ...]) -> list[dict]:
+    """``rows`` plus the other scenarios of an earlier ``results/<name>.json`` whose fields
+    ``same`` (margin, seeds, versions) are those of this run."""
+    path = RESULTS / f"{name}.json"
     try:
         old = json.loads(path.read_text())
     except (OSError, ValueError):
         return rows
-    if old.get("margin") != margin or old.get("floor_version") != FLOOR_VERSION:
+    if any(old.get(k) != v for k, v in same.items()):
         return rows
     new = {r["scenario"]: r for r in rows}
     merged = {r["scenario"]: r for r in old.get("scenarios", []) if isinstance(r, dict)}
     merged.update(new)
     rank = {n: i for i, n in enumerate(order)}
     return sorted(merged.values(), key=lambda r: rank.get(r["scenario"], len(rank)))
+
+
+def parse_seeds(text: str) -> list[int]:
+    """Seeds from ``"100..119"`` (both ends included), ``"100,105"`` or a mix (``"1..3,7"``).
+
+    >>> parse_seeds("100..103,110")
+    [100, 101, 102, 103, 110]
+    """
+    seeds: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        if ".." in part:
+            a, b = part.split("..")
+            seeds += range(int(a), int(b) + 1)
+        elif part:
+            seeds.append(int(part))
+    return seeds
+
+
+#: The controllers of the bound's benchmark (:func:`benchmarks.bench_suite.default_controllers`).
+BOUND_CONTROLLERS = ("gpi", "cec")
+#: Columns of the bound's table (``suite_bound.json``, ``benchmarks/report.py``).
+BOUND_COLUMNS = [
+    "scenario",
+    "seeds",
+    "bound",
+    "bound_ci95",
+    "floor_m0",
+    "floor",
+    "gpi_tracking",
+    "gpi_ratio",
+    "gpi_ratio_of_means",
+    "cec_tracking",
+    "cec_ratio",
+    "cec_ratio_of_means",
+    "gpi_seeds_colliding",
+    "cec_seeds_colliding",
+    "nlp_improved_seeds",
+    "bound_s",
+]
+
+
+def _controller_figures(label: str, per_seed: list[dict]) -> dict:
+    """A controller's mean tracking error over the seeds, its ratio to the bound as the mean of
+    the per-seed ratios and as the ratio of the means, and its seeds with collision steps."""
+    te = np.array([r[label]["tracking_error"] for r in per_seed])
+    bound = np.array([r["bound"] for r in per_seed])
+    return {
+        f"{label}_tracking": float(te.mean()),
+        f"{label}_ratio": float(np.mean(te / bound)),
+        f"{label}_ratio_of_means": float(te.mean() / bound.mean()),
+        f"{label}_seeds_colliding": int(sum(r[label]["collision_steps"] > 0 for r in per_seed)),
+    }
+
+
+def bound_suite(
+    names, seeds, max_iter: int = 3000, force: bool = False, cache_dir: str | Path | None = None
+) -> list[dict]:
+    """The bound of every seed of every scenario named, beside its floors and the default
+    controllers (module docstring, "The perfect-information bound"); prints its progress.
+
+    Per seed the default GPI and CEC (:func:`benchmarks.bench_suite.default_controllers`) run
+    their closed loop (:func:`~gpijax.simulation.simulate`) and the bound is solved from both
+    (:func:`bound_cached`). Returns one row per scenario: ``bound`` (mean over the seeds) and
+    ``bound_ci95``, ``floor`` (margin :data:`benchmarks.bench_suite.FLOOR_MARGIN`) and
+    ``floor_m0`` (margin 0, the bound's noise-free twin), per controller of
+    :data:`BOUND_CONTROLLERS` the figures of :func:`_controller_figures`, ``nlp_improved_seeds``
+    (seeds where the NLP beat every closed loop), ``bound_collides_seeds``, ``bound_s`` (mean
+    seconds of a bound solve, cached ones left out; None if all were cached) and ``per_seed``.
+    """
+    from benchmarks.bench_suite import FLOOR_MARGIN, default_controllers
+    from gpijax.scores import mean_ci95
+
+    rows = []
+    for name in names:
+        s = load_scenario(name)
+        t0 = time.perf_counter()
+        floor = floor_cached(s, FLOOR_MARGIN)["tracking_error"]
+        floor0 = floor_cached(s, BOUND_MARGIN)["tracking_error"]
+        print(
+            f"{name}: floor {floor:.4g} ({FLOOR_MARGIN:g} m), {floor0:.4g} (0 m)"
+            f"  [{time.perf_counter() - t0:.1f} s]",
+            flush=True,
+        )
+        controllers = default_controllers(s)
+        per_seed = []
+        for seed in seeds:
+            t0 = time.perf_counter()
+            runs = {
+                label: simulate(s, controllers[label], seed=seed) for label in BOUND_CONTROLLERS
+            }
+            t1 = time.perf_counter()
+            b = bound_cached(s, seed, runs, max_iter, force=force, cache_dir=cache_dir)
+            t2 = time.perf_counter()
+            rec = {
+                "seed": int(seed),
+                "bound": b["tracking_error"],
+                "collides": b["collides"],
+                "init": b["init"],
+                "nlp_improved": b["nlp_improved"],
+                "solve_s": b["solve_s"],
+                "cached": b["cached"],
+                **{
+                    label: {
+                        k: b["runs"][label][k]
+                        for k in ("tracking_error", "collision_steps", "min_clearance", "nlp_gain")
+                    }
+                    for label in BOUND_CONTROLLERS
+                },
+            }
+            per_seed.append(rec)
+            flag = "  COLLIDES" if b["collides"] else ""
+            print(
+                f"{name} seed {seed}: bound {b['tracking_error']:.4g} ({b['init']}"
+                f"{', cached' if b['cached'] else ''})  "
+                + "  ".join(f"{c} {rec[c]['tracking_error']:.4g}" for c in BOUND_CONTROLLERS)
+                + f"  [runs {t1 - t0:.1f} s, bound {t2 - t1:.1f} s]{flag}",
+                flush=True,
+            )
+        mean, ci = mean_ci95([r["bound"] for r in per_seed])
+        solved = [r["solve_s"] for r in per_seed if not r["cached"]]
+        row = {
+            "scenario": name,
+            "seeds": len(per_seed),
+            "bound": mean,
+            "bound_ci95": ci,
+            "floor_m0": floor0,
+            "floor": floor,
+        }
+        for label in BOUND_CONTROLLERS:
+            row |= _controller_figures(label, per_seed)
+        row |= {
+            "nlp_improved_seeds": sum(r["nlp_improved"] for r in per_seed),
+            "bound_collides_seeds": sum(r["collides"] for r in per_seed),
+            "bound_s": float(np.mean(solved)) if solved else None,
+            "per_seed": per_seed,
+        }
+        rows.append(row)
+    return rows
+
+
+def _bound_main(names: list[str], seeds: list[int], max_iter: int, force: bool) -> int:
+    """``--bound``: :func:`bound_suite`, its table, ``results/suite_bound.json`` (merged with the
+    other scenarios of an earlier one on the same seeds and versions)."""
+    from benchmarks.bench_suite import FLOOR_MARGIN
+    from gpijax.scenarios import SUITE
+
+    t0 = time.perf_counter()
+    rows = bound_suite(names, seeds, max_iter, force)
+    same = {
+        "seeds": list(seeds),
+        "bound_version": BOUND_VERSION,
+        "floor_version": FLOOR_VERSION,
+        "max_iter": max_iter,
+    }
+    rows = _merge_rows(rows, "suite_bound", same, SUITE)
+    print()
+    print(f"Perfect-information bound, seeds {seeds[0]}..{seeds[-1]} ({len(seeds)}):\n")
+    print(table(rows, BOUND_COLUMNS))
+    path = write_result("suite_bound", {**same, "floor_margin": FLOOR_MARGIN, "scenarios": rows})
+    print(f"-> {path}  [{time.perf_counter() - t0:.0f} s]", flush=True)
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -757,11 +919,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--margin", type=float, default=0.1, help="safety margin from the discs (m)")
     ap.add_argument("--max-iter", type=int, default=3000)
     ap.add_argument("--force", action="store_true", help="recompute even if cached")
+    ap.add_argument(
+        "--bound",
+        action="store_true",
+        help="the perfect-information bound of each seed beside the default GPI and CEC"
+        " (margin 0; --margin is ignored) -> results/suite_bound.json",
+    )
+    ap.add_argument("--seeds", default="100..119", help="--bound's seeds: 100..119, or 100,105")
     args = ap.parse_args(argv)
     names = [n for n in args.scenario.split(",") if n]
     for n in names:
         if n not in SUITE:
             ap.error(f"unknown scenario {n!r} (suite: {', '.join(SUITE)})")
+    if args.bound:
+        seeds = parse_seeds(args.seeds)
+        if not seeds:
+            ap.error("--seeds names no seed")
+        return _bound_main(names, seeds, args.max_iter, args.force)
     rows = []
     for n in names:
         s = load_scenario(n)
@@ -804,7 +978,9 @@ def main(argv: list[str] | None = None) -> int:
         "init",
         "solve_s",
     ]
-    rows = _merge_rows(rows, args.margin, SUITE)
+    rows = _merge_rows(
+        rows, "floor", {"margin": args.margin, "floor_version": FLOOR_VERSION}, SUITE
+    )
     print()
     print(f"Floor (noise-free whole-episode optimum, margin {args.margin:g} m):\n")
     print(table(rows, cols))
