@@ -115,7 +115,13 @@ STRESS_COLUMNS = [
     "safety_overrides_mean",
     "closest_seeds",
 ]
-SUITE_RESULTS = ("suite_report", "suite_choose_gpi", "suite_choose_cec", "suite_stress")
+SUITE_RESULTS = (
+    "suite_report",
+    "suite_bound",
+    "suite_choose_gpi",
+    "suite_choose_cec",
+    "suite_stress",
+)
 
 
 def _suite_report_section() -> list[Section]:
@@ -141,6 +147,35 @@ def _suite_report_section() -> list[Section]:
         + table(report["summary"], list(report["summary"][0]))
     )
     return [("Scenario suite: every controller against its scenario's floor" + _tag(quick), body)]
+
+
+def _bound_body(doc: dict) -> str:
+    from benchmarks.floor import BOUND_COLUMNS
+
+    seeds = doc["seeds"]
+    rows = doc["scenarios"]
+    return (
+        f"Seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} per scenario), package defaults"
+        f" (`python -m benchmarks.floor --bound --seeds {seeds[0]}..{seeds[-1]}`). `bound`: per"
+        " seed, the best whole-episode plan that knows that seed's realised noise in advance (the"
+        " floor's program with `x_{k+1} = f(x_k, u_k) + w_k`, no obstacle margin; IPOPT from the"
+        " reference and the closed loops of the proportional controller, GPI and CEC on that seed,"
+        " replayed with the same noise and scored like a run), mean over the seeds with its 95 %"
+        " half-width (`bound_ci95`). A causal controller with no collision steps on a seed scores"
+        " at least that seed's bound up to IPOPT's local optima, and every collision-free closed"
+        " loop passed in is a candidate itself, so on such a seed the bound is never above it."
+        " `floor_m0`, `floor`: the noise-free plan at margin 0 and 0.1 m. `gpi_ratio`,"
+        " `cec_ratio`: the **mean of the per-seed ratios** tracking_error / bound of that seed;"
+        " `*_ratio_of_means`: the mean tracking_error over the mean bound. `*_seeds_colliding`:"
+        " seeds on which the controller made contact (the bound does not bound those)."
+        " `nlp_improved_seeds`: seeds on which the NLP beat every closed loop; `bound_s`: mean"
+        " seconds of one bound solve.\n\n" + table(rows, BOUND_COLUMNS)
+    )
+
+
+def _bound_section() -> list[Section]:
+    """The perfect-information bound beside the defaults (``python -m benchmarks.floor --bound``)."""
+    return _section("suite_bound", "Perfect-information bound", _bound_body)
 
 
 def _suite_choose_sections() -> list[Section]:
@@ -223,6 +258,7 @@ def _suite_sections() -> list[Section]:
     """The scenario suite: defaults on the reporting seeds, alternatives on the choosing seeds."""
     return (
         _suite_report_section()
+        + _bound_section()
         + _suite_choose_sections()
         + _stress_section()
         + _stress_seeds_section()
