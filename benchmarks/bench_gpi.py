@@ -457,25 +457,24 @@ def bench_multilevel(quick: bool) -> dict:
                 }
             )
             print(table([rows[-1]], [c for c in rows[-1] if c != "level_records"]), flush=True)
-    print(
-        table(
-            rows,
-            [
-                "res",
-                "variant",
-                "improvements",
-                "levels",
-                "level_improvements_total",
-                "wall_s",
-                "finest_s",
-                "coarse_cold_s",
-                "speedup_vs_cold",
-                "max_rel_value_diff",
-                "policy_diff",
-            ],
-        )
-    )
+    print(table(rows, MULTILEVEL_COLUMNS))
     return {"multilevel": rows}
+
+
+MULTILEVEL_COLUMNS = [
+    "res",
+    "variant",
+    "improvements",
+    "levels",
+    "level_improvements_total",
+    "sweeps",
+    "wall_s",
+    "finest_s",
+    "coarse_cold_s",
+    "speedup_vs_cold",
+    "max_rel_value_diff",
+    "policy_diff",
+]
 
 
 SECTIONS = SECTIONS + ("multilevel",)  # registered here, after the existing sections

@@ -9,6 +9,10 @@
   and controller, with ``tracking_error / floor``; the floor is the best noise-free whole-episode
   plan (:mod:`benchmarks.floor`), computed once and cached.
 
+- ``grids``: the GPI grid and control table against the suite (issue 20's Pareto front): each
+  grid's cold ``gpijax solve`` time on the default scenario, all in one run and first, before any
+  closed loop (a ratio to the 21x21x40 default in that run), then the suite on the choosing
+  seeds with each grid's policies, against the default CEC on the same seeds.
 - ``stress``: both controllers' defaults on 1000 seeds of every suite scenario (seeds
   10000.., ``$GPIJAX_STRESS_SEEDS`` to change the count, ``$GPIJAX_STRESS_SCENARIOS`` (names
   separated by ";") for a share of the suite, e.g. one per core with ``--tag``; quick: 20):
@@ -30,7 +34,7 @@ import numpy as np
 
 from benchmarks.common import RESULTS, machine, section_main, seed_row, table
 
-SECTIONS = ("choose_gpi", "choose_cec", "report", "stress")
+SECTIONS = ("choose_gpi", "choose_cec", "report", "stress", "grids")
 FLOOR_MARGIN = 0.1  # the GPI solve's obstacle margin: plans may pass obstacles at 0.1 m
 
 # Alternatives measured by `choose_gpi`: (scenario overrides, solver settings, lookup options).
@@ -285,6 +289,88 @@ def bench_report(quick: bool) -> dict:
 
 
 STRESS_FIRST_SEED = 10_000
+
+
+#: Grids measured by ``grids``: ``(res, controls, extent)``; the first is the package default.
+GRIDS = [
+    ("21x21x40", "11x21", 1.0),
+    ("21x21x40", "7x15", 1.0),
+    ("25x25x40", "11x21", 1.2),
+    ("25x25x48", "7x15", 1.0),
+    ("31x31x60", "7x15", 1.0),
+    ("31x31x60", "11x21", 1.0),
+]
+GRIDS_QUICK = [("11x11x20", "5x11", 1.0), ("13x13x24", "5x11", 1.0)]
+
+
+def _grid_label(res: str, controls: str, extent: float) -> str:
+    return f"{res} {controls}" + ("" if extent == 1.0 else f" extent {extent:g}")
+
+
+def _cold_solve_s(res: str, controls: str, extent: float) -> float:
+    """Wall time of a cold ``gpijax solve`` of the default scenario in a fresh process and cache."""
+    import tempfile
+
+    from benchmarks.common import gpijax_cmd, run_child
+
+    with tempfile.TemporaryDirectory() as cache:
+        args = [*gpijax_cmd(), "solve", "--res", res, "--controls", controls, "--quiet"]
+        r = run_child(args + ["--extent", str(extent)], env={"GPIJAX_CACHE": cache})
+    if r["returncode"]:
+        raise SystemExit(f"gpijax solve --res {res} failed: {r['stderr_tail'][-300:]}")
+    return r["wall_s"]
+
+
+def grid_rows(rows: list[dict], solve_s: dict[str, float], base: str) -> list[dict]:
+    """One line per grid: cold solve time (and its ratio to ``base``'s), the suite's mean and
+    worst ratio to the floor, and on how many scenarios GPI tracks at or below the CEC."""
+    cec = {r["scenario"]: r["tracking_error"] for r in rows if r["controller"] == "cec default"}
+    out = []
+    for line in summarize_variants([r for r in rows if r["controller"].startswith("gpi ")]):
+        label = line["controller"].removeprefix("gpi ")
+        mine = [r for r in rows if r["controller"] == line["controller"]]
+        out.append(
+            {
+                "grid": label,
+                "solve_s": solve_s[label],
+                "solve_ratio": solve_s[label] / solve_s[base],
+                "mean_ratio": line["mean_ratio"],
+                "worst_ratio": line["worst_ratio"],
+                "gpi_at_or_below_cec": sum(r["tracking_error"] <= cec[r["scenario"]] for r in mine),
+                "scenarios": line["scenarios"],
+                "mean_gap_to_cec": float(
+                    np.mean([r["tracking_error"] / cec[r["scenario"]] - 1.0 for r in mine])
+                ),
+                "collision_steps_total": line["collision_steps_total"],
+                "max_outside_steps": line["max_outside_steps"],
+            }
+        )
+    return out
+
+
+def bench_grids(quick: bool) -> dict:
+    grids = GRIDS_QUICK if quick else GRIDS
+    labels = [_grid_label(*g) for g in grids]
+    solve_s = {}
+    for label, g in zip(labels, grids, strict=True):  # timing first, alone
+        solve_s[label] = _cold_solve_s(*g)
+        print(f"cold solve {label}: {solve_s[label]:.1f} s", flush=True)
+    gpi = {
+        label: (
+            [],
+            {
+                "res": tuple(map(int, res.split("x"))),
+                "controls": tuple(map(int, ctl.split("x"))),
+                "extent": ext,
+            },
+            {},
+        )
+        for label, (res, ctl, ext) in zip(labels, grids, strict=True)
+    }
+    rows = _run_suite("choose_grids", quick, gpi, {"default": CEC_VARIANTS["default"]}, False)
+    lines = grid_rows(rows, solve_s, labels[0])
+    print(table(lines, list(lines[0])))
+    return {"seeds": list(_seeds("choose", quick)), "rows": rows, "grids": lines}
 
 
 def _stress_row(name: str, controller: str, world, episodes: list) -> dict:

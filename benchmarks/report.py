@@ -409,6 +409,90 @@ def _scaling_sections() -> list[Section]:
     return out
 
 
+def _multilevel_section() -> list[Section]:
+    from benchmarks.bench_gpi import MULTILEVEL_COLUMNS
+
+    def body(doc):
+        return (
+            table(doc["multilevel"], MULTILEVEL_COLUMNS)
+            + "\n\nEach variant in a fresh process (compilation included). `multilevel`: from an"
+            " empty cache, the coarsest level solved cold, each finer level warm-started from the"
+            " prolonged coarser value; `multilevel_cached`: the next coarser level is a cache hit"
+            " (its cold solve, `coarse_cold_s`, timed apart). `improvements`: the finest level's;"
+            " `levels`: `res:source:improvements` per level. Every level stops by the solver's own"
+            " rule (policy stable, relative residual below `tol`), so the finest level is the same"
+            " fixed point as the cold solve to that tolerance (`max_rel_value_diff`, relative to"
+            " max |V|; `policy_diff`: the share of states whose control differs, near-ties)."
+        )
+
+    return _section("gpi_multilevel", "Coarse-to-fine solves", body)
+
+
+def _grid_plot(lines: list[dict], cec_mean_ratio: float | None, path: Path) -> Path | None:
+    """Suite mean ratio to the floor against cold solve time, one point per grid."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not lines:
+        return None
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for r in lines:
+        ax.plot(r["solve_s"], r["mean_ratio"], "o", color="C0")
+        ax.annotate(
+            r["grid"],
+            (r["solve_s"], r["mean_ratio"]),
+            fontsize=7,
+            xytext=(4, 4),
+            textcoords="offset points",
+        )
+    front, best = [], float("inf")
+    for r in sorted(lines, key=lambda r: r["solve_s"]):
+        if r["mean_ratio"] < best:
+            front.append((r["solve_s"], r["mean_ratio"]))
+            best = r["mean_ratio"]
+    ax.step(
+        *zip(*front, strict=True), where="post", color="C0", alpha=0.5, label="GPI Pareto front"
+    )
+    if cec_mean_ratio is not None:
+        ax.axhline(cec_mean_ratio, color="C3", ls="--", label="CEC default, same seeds")
+    ax.set_xlabel("cold solve of the default scenario (s, one run)")
+    ax.set_ylabel("suite mean tracking / floor (seeds 0..19)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _grids_section() -> list[Section]:
+    doc, quick = _load("suite_grids")
+    if not doc:
+        return []
+    lines = doc["grids"]
+    body = (
+        f"Seeds {doc['seeds'][0]}..{doc['seeds'][-1]} of all {lines[0]['scenarios']} suite"
+        " scenarios, the default lookup, each grid's own policies. `solve_s`: a cold `gpijax"
+        " solve` of the default scenario in a fresh process and cache, every grid in one run"
+        " before any closed loop; `solve_ratio`: against the first row (the default grid) in"
+        " that run. `gpi_at_or_below_cec`: scenarios where that grid's GPI tracks at or below"
+        " the default CEC on the same seeds; `mean_gap_to_cec`: the mean of GPI/CEC − 1.\n\n"
+        + table(lines, list(lines[0]))
+    )
+    out = [("GPI grids against the suite" + _tag(quick), body)]
+    cec = [r["ratio"] for r in doc["rows"] if r["controller"] == "cec default"]
+    cec_mean = sum(cec) / len(cec) if cec else None
+    if _grid_plot(lines, cec_mean, RESULTS / "pareto_suite.png"):
+        out.append(
+            (
+                "GPI grids: Pareto front on the suite",
+                "![suite mean ratio against solve time](results/pareto_suite.png)",
+            )
+        )
+    return out
+
+
 def _cec_tracking_section() -> list[Section]:
     def title(doc):
         seeds = doc.get("seeds", ["?", "?"])
@@ -515,6 +599,8 @@ SECTIONS = (
     _devices_section,
     _cache_section,
     _scaling_sections,
+    _multilevel_section,
+    _grids_section,
     _cec_tracking_section,
     _budget_section,
     _cec_timing_section,
