@@ -31,6 +31,7 @@ SOLVE_COLUMNS = [
     "wall_s_median",
     "wall_s_min",
     "wall_s_max",
+    "compiled_s_median",
     "peak_rss_gib",
     "runs",
     "target_wall_s",
@@ -52,22 +53,34 @@ SWEEP_COLUMNS = [
 
 
 def bench_solve(quick: bool) -> dict:
-    """Cold ``gpijax solve --res 21x21x40`` in a fresh process with an empty cache."""
+    """Cold ``gpijax solve --res 21x21x40`` in a fresh process with an empty cache; then the same
+    with the compiled programs already in the compilation cache (:mod:`gpijax.compile_cache`,
+    warmed by one solve first) but no policy cached: a later solve of a problem of equal sizes."""
     res = "11x11x20" if quick else "21x21x40"
-    runs = []
-    for _ in range(1 if quick else 3):
-        with tempfile.TemporaryDirectory() as cache:
-            r = run_child(
-                [*gpijax_cmd(), "solve", "--res", res, "--quiet"], env={"GPIJAX_CACHE": cache}
-            )
-            assert r["returncode"] == 0, r["stderr_tail"]
-            runs.append(r)
+    n = 1 if quick else 3
+    args = [*gpijax_cmd(), "solve", "--res", res, "--quiet"]
+
+    def runs_with(xla: str | None, count: int = n) -> list[dict]:
+        out = []
+        for _ in range(count):
+            with tempfile.TemporaryDirectory() as cache:
+                env = {"GPIJAX_CACHE": cache} | ({"GPIJAX_XLA_CACHE": xla} if xla else {})
+                r = run_child(args, env=env)
+                assert r["returncode"] == 0, r["stderr_tail"]
+                out.append(r)
+        return out
+
+    runs = runs_with(None)
+    with tempfile.TemporaryDirectory() as xla:
+        runs_with(xla, 1)  # one warm-up solve fills the compilation cache
+        warm = runs_with(xla)
     walls = [r["wall_s"] for r in runs]
     row = {
         "res": res,
         "wall_s_median": float(np.median(walls)),
         "wall_s_min": min(walls),
         "wall_s_max": max(walls),
+        "compiled_s_median": float(np.median([r["wall_s"] for r in warm])),
         "peak_rss_gib": max(r["peak_rss_gib"] for r in runs),
         "runs": len(runs),
         "target_wall_s": 15,

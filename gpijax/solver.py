@@ -16,6 +16,10 @@ pytree):
 Stops when the policy is stable and the relative residual ``‖T V − V‖∞ / max(1, ‖T V‖∞)`` is
 below ``tol``. ``m = 0`` is value iteration.
 
+**Compilation.** The jitted programs go to JAX's persistent compilation cache
+(:mod:`gpijax.compile_cache`), so a later process solving a problem of the same sizes loads
+them instead of compiling.
+
 **Devices.** The time axis is split over the local devices (``devices``; default all; on CPU
 one per core): :mod:`gpijax.sharding`. The peak memory is estimated and checked before anything
 is allocated: :mod:`gpijax.memory`.
@@ -35,6 +39,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .compile_cache import enable_compile_cache
 from .devices import configure_cpu_devices, cpu_devices_missed, device_count
 from .errors import GpijaxError
 from .kernels import TIE_RTOL, clamped_pairs, kernel_data
@@ -317,6 +322,7 @@ def solve(
     """
     t_start = time.perf_counter()
     mdp, settings, scenario, need = _discretize(problem, settings, scenario, max_memory_gib)
+    enable_compile_cache()  # the improvement and evaluation programs, from disk where compiled
     g = mdp.grid
     V0 = _initial("initial_value", initial_value, g, mdp.n_controls)
     pol0 = _initial("initial_policy", initial_policy, g, mdp.n_controls)
