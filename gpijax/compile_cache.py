@@ -48,8 +48,8 @@ def enable_compile_cache() -> Path | None:
     """Point JAX's persistent compilation cache at :func:`compile_cache_dir` (once per process).
 
     Returns:
-        The folder in use, or None when disabled (by ``$GPIJAX_XLA_CACHE`` or because the
-        folder cannot be created). A folder already configured in JAX is kept and returned.
+        The folder in use, or None when disabled (by ``$GPIJAX_XLA_CACHE``, in a process other
+        than the first of a multi-process run, or because the folder cannot be created). A folder already configured in JAX is kept and returned.
     """
     import jax
 
@@ -57,8 +57,8 @@ def enable_compile_cache() -> Path | None:
     if current:
         return Path(current)
     path = compile_cache_dir()
-    if path is None:
-        return None
+    if path is None or jax.process_index() != 0:
+        return None  # in a multi-process run only process 0 writes to the cache folder
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError:

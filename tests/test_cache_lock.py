@@ -135,7 +135,8 @@ def test_concurrent_solves_of_one_problem_solve_once(tmp_path):
     assert f"(lock {lock_path(entry)})" in hit
     assert results[0]["digest"] == results[1]["digest"]
     assert results[0]["path"] == results[1]["path"] == str(entry)
-    assert sorted(p.name for p in cache.iterdir()) == [entry.name]  # no lock file left
+    left = sorted(p.name for p in cache.iterdir() if p.name != "xla")  # xla: compiled programs
+    assert left == [entry.name]  # no lock file left
 
 
 def test_solve_cached_leaves_no_lock_file(tmp_path, monkeypatch, capsys):
