@@ -11,8 +11,9 @@
 
 - ``grids``: the GPI grid and control table against the suite (issue 20's Pareto front): each
   grid's cold ``gpijax solve`` time on the default scenario, all in one run and first, before any
-  closed loop (a ratio to the 21x21x40 default in that run), then the suite on the choosing
-  seeds with each grid's policies, against the default CEC on the same seeds.
+  closed loop (a ratio to the first grid, the 21x21x40 default, in that run), then the suite on
+  the choosing seeds with each grid's policies, against the default CEC on the same seeds
+  (``$GPIJAX_GRIDS``: other grids, ``res:controls:extent`` separated by ";").
 - ``stress``: both controllers' defaults on 1000 seeds of every suite scenario (seeds
   10000.., ``$GPIJAX_STRESS_SEEDS`` to change the count, ``$GPIJAX_STRESS_SCENARIOS`` (names
   separated by ";") for a share of the suite, e.g. one per core with ``--tag``; quick: 20):
@@ -348,8 +349,20 @@ def grid_rows(rows: list[dict], solve_s: dict[str, float], base: str) -> list[di
     return out
 
 
+def _grids(quick: bool) -> list[tuple[str, str, float]]:
+    """:data:`GRIDS`, or ``$GPIJAX_GRIDS`` (``res:controls:extent`` items separated by ";")."""
+    env = os.environ.get("GPIJAX_GRIDS", "").strip()
+    if not env:
+        return GRIDS_QUICK if quick else GRIDS
+    out = []
+    for item in env.split(";"):
+        res, ctl, ext = item.strip().split(":")
+        out.append((res, ctl, float(ext)))
+    return out
+
+
 def bench_grids(quick: bool) -> dict:
-    grids = GRIDS_QUICK if quick else GRIDS
+    grids = _grids(quick)
     labels = [_grid_label(*g) for g in grids]
     solve_s = {}
     for label, g in zip(labels, grids, strict=True):  # timing first, alone
