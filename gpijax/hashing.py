@@ -17,7 +17,7 @@ from .scenario_toml import to_dict
 if TYPE_CHECKING:
     from .settings import SolverSettings
 
-SOLVER_VERSION = "mpi-3"  # bump when the numerics of a solve change (3: shift rows, scale ties)
+SOLVER_VERSION = "mpi-4"  # bump when the numerics of a solve change (4: gaussian stencil from σ/h)
 
 __all__ = ["SOLVER_VERSION", "content_hash", "scenario_hash"]
 

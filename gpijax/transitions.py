@@ -15,8 +15,13 @@ where each row depends only on the noise-free mean along its axis. Two models (`
     (linear-interpolation) weights of each quadrature point. Inside the grid the mean is
     preserved exactly: :math:`\sum_i w^x_i x_i = \bar x`.
 ``gaussian``
-    The seed's model: the Gaussian density :math:`N(\text{node}; \bar e, σ^2)` on a 3-node stencil
-    around the nearest node (3×3×3 in all), shifted inside the grid, normalised to sum to 1.
+    The seed's model: the Gaussian density :math:`N(\text{node}; \bar e, σ^2)` on a stencil of
+    :math:`K_1 = 2 \lceil 2.5\, σ / h \rceil + 1` nodes (at least 3) around the nearest node,
+    shifted inside the grid, normalised to sum to 1. The stencil covers ±2.5 σ whatever the ratio
+    of noise to spacing: 3 nodes (the seed's 3×3×3) while σ ≤ 0.4 h, as on the default grid with
+    the default robot; a noisier robot or a finer grid gets a wider one. With a fixed 3 nodes the
+    row would cut the noise off at ±h: with the mean on a node its standard deviation comes out 10 %
+    low at σ = 0.75 h and 26 % at σ = h, and a mean between nodes is pulled towards the nearer.
 
 Means that leave the position grid are clamped to its boundary; θ is periodic. Rows have a fixed
 width K1 per axis, so a full distribution is ``K = K1x·K1y·K1θ`` (index, probability) pairs.
@@ -41,6 +46,9 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
+#: The ``gaussian`` stencil covers the mean ± this many noise standard deviations.
+GAUSSIAN_SPAN = 2.5
+
 
 def gauss_hermite(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Nodes and weights with ``E[f(ξ)] ≈ Σ w_q f(ξ_q)`` for ``ξ ~ N(0, 1)`` (weights sum to 1)."""
@@ -64,7 +72,9 @@ class AxisSpec:
     def width(self) -> int:
         """Fixed row width K1: the most nodes one row can touch."""
         if self.model == "gaussian":
-            return 3 if self.periodic else min(3, self.n)
+            half = max(1, math.ceil(GAUSSIAN_SPAN * self.sigma / self.h - 1e-9))
+            k = 2 * half + 1
+            return k if self.periodic else min(k, self.n)
         if self.sigma == 0.0 or self.quadrature == 1:
             span = 0.0
         else:

@@ -50,16 +50,39 @@ def test_interp_variance_matches_noise_plus_interpolation():
 
 
 def test_gaussian_stencil_by_hand():
-    ax = AxisSpec(lo=0.0, h=1.0, n=10, sigma=1.0, periodic=False, model="gaussian")
+    # σ = 0.4 h: 2.5 σ = h, the seed's 3-node stencil
+    ax = AxisSpec(lo=0.0, h=1.0, n=10, sigma=0.4, periodic=False, model="gaussian")
+    assert ax.width == 3
     idx, w = axis_rows(jnp.asarray([4.0]), ax)
     assert np.asarray(idx[0]).tolist() == [3, 4, 5]
-    e = math.exp(-0.5)
+    e = math.exp(-0.5 / 0.4**2)
     np.testing.assert_allclose(
         np.asarray(w[0]), [e / (1 + 2 * e), 1 / (1 + 2 * e), e / (1 + 2 * e)], rtol=1e-6
     )
     # at the edge the stencil is shifted inside the grid
     idx, _ = axis_rows(jnp.asarray([-3.0]), ax)
     assert np.asarray(idx[0]).tolist() == [0, 1, 2]
+
+
+def test_gaussian_stencil_widens_with_the_noise():
+    """K1 = 2⌈2.5 σ/h⌉ + 1: 5 nodes at σ = h/2 (weights by hand), 7 at σ = h; a stencil that covers
+    ±2.5 σ keeps the row's standard deviation within 3 % of σ, where 3 nodes lose 10-26 %."""
+    ax = AxisSpec(lo=0.0, h=1.0, n=20, sigma=0.5, periodic=False, model="gaussian")
+    assert ax.width == 5
+    idx, w = axis_rows(jnp.asarray([9.0]), ax)
+    assert np.asarray(idx[0]).tolist() == [7, 8, 9, 10, 11]
+    g = np.exp(-0.5 * (np.arange(-2, 3) / 0.5) ** 2)
+    np.testing.assert_allclose(np.asarray(w[0]), g / g.sum(), rtol=1e-6)
+    assert AxisSpec(lo=0.0, h=1.0, n=20, sigma=1.0, periodic=False, model="gaussian").width == 7
+    for sigma in (0.6, 0.75, 1.0):  # the row's spread against σ, mean on a node
+        wide = AxisSpec(lo=0.0, h=1.0, n=30, sigma=sigma, periodic=False, model="gaussian")
+        idx, w = axis_rows(np.asarray([15.0]), wide, xp=np)
+        std = math.sqrt(float(np.sum(w[0] * (idx[0] - 15.0) ** 2)))
+        assert std == pytest.approx(sigma, rel=0.03)
+        d = np.arange(-1, 2)
+        g3 = np.exp(-0.5 * (d / sigma) ** 2)
+        if sigma >= 0.75:
+            assert math.sqrt(float(np.sum(g3 * d**2) / g3.sum())) < 0.9 * sigma
 
 
 def test_periodic_axis_wraps():
