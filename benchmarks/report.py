@@ -438,13 +438,15 @@ def _grid_plot(lines: list[dict], cec_mean_ratio: float | None, path: Path) -> P
     if not lines:
         return None
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    for r in lines:
-        ax.plot(r["solve_s"], r["mean_ratio"], "o", color="C0")
+    for i, r in enumerate(sorted(lines, key=lambda r: (r["solve_s"], r["mean_ratio"]))):
+        color = "C1" if "±" in r["grid"] else "C0"
+        ax.plot(r["solve_s"], r["mean_ratio"], "o", color=color)
         ax.annotate(
             r["grid"],
             (r["solve_s"], r["mean_ratio"]),
             fontsize=7,
-            xytext=(4, 4),
+            color=color,
+            xytext=(4, 4 if i % 2 else -10),
             textcoords="offset points",
         )
     front, best = [], float("inf")
@@ -466,28 +468,41 @@ def _grid_plot(lines: list[dict], cec_mean_ratio: float | None, path: Path) -> P
     return path
 
 
+#: The grid runs of ``bench_suite --only grids``: result name, what distinguishes it.
+GRID_RUNS = (
+    ("suite_grids", "3-node gaussian stencil (before 2026-12-20)"),
+    ("suite_grids_stencil", "±2.5 σ gaussian stencil (the present model)"),
+)
+
+
 def _grids_section() -> list[Section]:
-    doc, quick = _load("suite_grids")
-    if not doc:
-        return []
-    lines = doc["grids"]
-    body = (
-        f"Seeds {doc['seeds'][0]}..{doc['seeds'][-1]} of all {lines[0]['scenarios']} suite"
-        " scenarios, the default lookup, each grid's own policies. `solve_s`: a cold `gpijax"
-        " solve` of the default scenario in a fresh process and cache, every grid in one run"
-        " before any closed loop; `solve_ratio`: against the first row (the default grid) in"
-        " that run. `gpi_at_or_below_cec`: scenarios where that grid's GPI tracks at or below"
-        " the default CEC on the same seeds; `mean_gap_to_cec`: the mean of GPI/CEC − 1.\n\n"
-        + table(lines, list(lines[0]))
-    )
-    out = [("GPI grids against the suite" + _tag(quick), body)]
-    cec = [r["ratio"] for r in doc["rows"] if r["controller"] == "cec default"]
-    cec_mean = sum(cec) / len(cec) if cec else None
-    if _grid_plot(lines, cec_mean, RESULTS / "pareto_suite.png"):
+    out, points, cec_mean = [], [], None
+    for name, what in GRID_RUNS:
+        doc, quick = _load(name)
+        if not doc:
+            continue
+        lines = doc["grids"]
+        body = (
+            f"{what}. Seeds {doc['seeds'][0]}..{doc['seeds'][-1]} of all {lines[0]['scenarios']}"
+            " suite scenarios, the default lookup, each grid's own policies. `solve_s`: a cold"
+            " `gpijax solve` of the default scenario in a fresh process and cache, every grid of"
+            " the run in one run before any closed loop; `solve_ratio`: against the first row"
+            " (the default grid) in that run. `gpi_at_or_below_cec`: scenarios where that grid's"
+            " GPI tracks at or below the default CEC on the same seeds; `mean_gap_to_cec`: the"
+            " mean of GPI/CEC − 1.\n\n" + table(lines, list(lines[0]))
+        )
+        out.append((f"GPI grids against the suite: {what}" + _tag(quick), body))
+        tag = "" if name == "suite_grids" else " (±2.5σ)"
+        points += [r | {"grid": r["grid"] + tag} for r in lines]
+        cec = [r["ratio"] for r in doc["rows"] if r["controller"] == "cec default"]
+        cec_mean = sum(cec) / len(cec) if cec else cec_mean
+    if out and _grid_plot(points, cec_mean, RESULTS / "pareto_suite.png"):
         out.append(
             (
                 "GPI grids: Pareto front on the suite",
-                "![suite mean ratio against solve time](results/pareto_suite.png)",
+                "![suite mean ratio against solve time](results/pareto_suite.png)\n\nSolve"
+                " times of the two runs come from different days (a ratio is only meaningful"
+                " within a run).",
             )
         )
     return out
