@@ -472,6 +472,7 @@ def _grid_plot(lines: list[dict], cec_mean_ratio: float | None, path: Path) -> P
 GRID_RUNS = (
     ("suite_grids", "3-node gaussian stencil (before 2026-12-20)"),
     ("suite_grids_stencil", "±2.5 σ gaussian stencil (the present model)"),
+    ("suite_grids_extent", "the default grid at other extents (±2.5 σ stencil)"),
 )
 
 
@@ -493,6 +494,8 @@ def _grids_section() -> list[Section]:
         )
         out.append((f"GPI grids against the suite: {what}" + _tag(quick), body))
         tag = "" if name == "suite_grids" else " (±2.5σ)"
+        if name == "suite_grids_extent":  # its first row repeats the default point
+            lines = lines[1:]
         points += [r | {"grid": r["grid"] + tag} for r in lines]
         cec = [r["ratio"] for r in doc["rows"] if r["controller"] == "cec default"]
         cec_mean = sum(cec) / len(cec) if cec else cec_mean
