@@ -493,13 +493,7 @@ def floor_plan(scenario: Scenario, margin: float = 0.1, max_iter: int = 3000) ->
     assert best is not None
     _, name, us, scores, obj, gap = best
     return {
-        "tracking_error": scores["tracking_error"],
-        "position_error": scores["position_error"],
-        "heading_error": scores["heading_error"],
-        "min_clearance": scores["min_clearance"],
-        "collision_steps": scores["collision_steps"],
-        "outside_steps": scores.get("outside_steps", 0),
-        "collides": scores["collision_steps"] > 0,
+        **_scores_of(scores),
         "init": name,
         "inits": inits,
         "objective": obj,

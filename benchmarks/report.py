@@ -27,6 +27,17 @@ def _tag(quick: bool) -> str:
     return " *(quick run: reduced sizes/seeds)*" if quick else ""
 
 
+def _front(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The Pareto front of ``(cost, score)`` points sorted by cost: each point that scores
+    lower than every cheaper one."""
+    front, best = [], float("inf")
+    for x, y in points:
+        if y < best:
+            front.append((x, y))
+            best = y
+    return front
+
+
 def _pareto_plot(scaling: list[dict], cec_rows: list[dict] | None, path: Path) -> Path | None:
     import matplotlib
 
@@ -50,11 +61,7 @@ def _pareto_plot(scaling: list[dict], cec_rows: list[dict] | None, path: Path) -
             textcoords="offset points",
         )
     pts = sorted((r["wall_s"], r["tracking_error"]) for r in ok)
-    front, best = [], float("inf")
-    for x, y in pts:
-        if y < best:
-            front.append((x, y))
-            best = y
+    front = _front(pts)
     ax.step(
         [p[0] for p in front],
         [p[1] for p in front],
@@ -449,11 +456,7 @@ def _grid_plot(lines: list[dict], cec_mean_ratio: float | None, path: Path) -> P
             xytext=(4, 4 if i % 2 else -10),
             textcoords="offset points",
         )
-    front, best = [], float("inf")
-    for r in sorted(lines, key=lambda r: r["solve_s"]):
-        if r["mean_ratio"] < best:
-            front.append((r["solve_s"], r["mean_ratio"]))
-            best = r["mean_ratio"]
+    front = _front(sorted((r["solve_s"], r["mean_ratio"]) for r in lines))
     ax.step(
         *zip(*front, strict=True), where="post", color="C0", alpha=0.5, label="GPI Pareto front"
     )
