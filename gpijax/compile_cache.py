@@ -63,7 +63,10 @@ def enable_compile_cache() -> Path | None:
         path.mkdir(parents=True, exist_ok=True)
     except OSError:
         return None  # an unwritable cache folder costs compile time, nothing else
+    try:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    except (AttributeError, KeyError, ValueError):  # pragma: no cover - a JAX without them
+        pass  # its defaults then decide which programs are written
     jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
