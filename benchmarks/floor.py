@@ -545,17 +545,28 @@ def floor_cached(
     :func:`floor_plan`. ``force`` recomputes and overwrites.
     """
     key = floor_key(scenario, margin, max_iter)
-    path = Path(cache_dir if cache_dir is not None else FLOOR_DIR) / f"{key}.json"
+    folder = cache_dir if cache_dir is not None else FLOOR_DIR
+    version = ("floor_version", FLOOR_VERSION)
+    return _json_cached(
+        folder, key, version, scenario, force, lambda: floor_plan(scenario, margin, max_iter)
+    )
+
+
+def _json_cached(folder, key: str, version: tuple, scenario, force: bool, compute) -> dict:
+    """``compute()``'s result, kept as ``<folder>/<key>.json`` (with the ``version`` field and
+    the scenario's TOML, written atomically) and read back while key and version match; an
+    unreadable entry is recomputed. Adds ``key`` and ``cached`` to the result."""
+    path = Path(folder) / f"{key}.json"
     if not force and path.exists():
         try:
             data = json.loads(path.read_text())
-            if data.get("floor_version") == FLOOR_VERSION and data.get("key") == key:
+            if data.get(version[0]) == version[1] and data.get("key") == key:
                 return {**data["result"], "key": key, "cached": True}
         except (OSError, ValueError, KeyError, TypeError):
             pass  # unreadable cache entry: recompute
-    result = floor_plan(scenario, margin, max_iter)
+    result = compute()
     record = {
-        "floor_version": FLOOR_VERSION,
+        version[0]: version[1],
         "key": key,
         "scenario_toml": dumps_toml(scenario),
         "result": result,
@@ -708,23 +719,11 @@ def bound_cached(
     ``force`` recomputes and overwrites.
     """
     key = bound_key(scenario, seed, runs, max_iter)
-    path = Path(cache_dir if cache_dir is not None else BOUND_DIR) / f"{key}.json"
-    if not force and path.exists():
-        try:
-            data = json.loads(path.read_text())
-            if data.get("bound_version") == BOUND_VERSION and data.get("key") == key:
-                return {**data["result"], "key": key, "cached": True}
-        except (OSError, ValueError, KeyError, TypeError):
-            pass  # unreadable cache entry: recompute
-    result = bound_plan(scenario, seed, runs, max_iter)
-    record = {
-        "bound_version": BOUND_VERSION,
-        "key": key,
-        "scenario_toml": dumps_toml(scenario),
-        "result": result,
-    }
-    atomic_write_text(path, json.dumps(record, indent=1))
-    return {**result, "key": key, "cached": False}
+    folder = cache_dir if cache_dir is not None else BOUND_DIR
+    version = ("bound_version", BOUND_VERSION)
+    return _json_cached(
+        folder, key, version, scenario, force, lambda: bound_plan(scenario, seed, runs, max_iter)
+    )
 
 
 def _merge_rows(rows: list[dict], name: str, same: dict, order: tuple[str, ...]) -> list[dict]:
