@@ -46,6 +46,8 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "contact probability 1e-5": ([], {}, {"contact_probability": 1e-5}),
     "one-step guard and check (2026-12-19)": ([], {}, {"guard_turning": False, "turning": False}),
     "lookahead refine 3": ([], {}, {"refine": 3}),
+    "rollout 10 steps": ([], {}, {"rollout_steps": 10}),
+    "rollout 20 steps": ([], {}, {"rollout_steps": 20}),
     "no last-resort check": ([], {}, {"safety": False}),
     "solve margin 0.19 m": ([], {"obstacle_margin": 0.19}, {}),
     "guard 0.12 m, no check (2026-12-18)": ([], {}, {"guard_margin": 0.12, "safety": False}),

@@ -34,6 +34,22 @@ on it alone:
   obstacle in the way, and without this the robot parks at the margin facing it, where noise
   pushes it in.
 
+- **rollout** (``rollout_steps=H > 0``): a next error off the grid is priced by a truncated
+  rollout instead: from the noise-free next pose, a pursuit base policy (turn towards the first
+  reference point it can reach in time at full speed, drive at ``v_max cos δ``) is run noise-free
+  for at most ``H`` steps, summing the discounted stage costs
+  ``ℓ_s(e_j) + u_jᵀ R u_j + c_{obs} b(p_j)`` until the error enters the grid, where the solved
+  value takes over:
+
+  .. math::
+
+      \tilde V_{t+1}(x') = \sum_{j<m} γ^j \big(ℓ_s(e_j) + u_jᵀ R u_j + c_{obs} b(p_j)\big)
+      + γ^m\, \tilde V_{t+1+m}(e_m),
+
+  ``m`` the first step on the grid (or ``H``, with the value extension there). The extension's
+  excess cost "as if it persisted" knows nothing of where the reference goes, so it pulls at
+  the reference's present point; the rollout prices the way to meet it.
+
 Steps whose error lies beyond the grid are counted (``clamped``; ``clamped_steps`` in the scores).
 Every control passes the last-resort check of :class:`~gpijax.safety.SafetyCheck` before it is
 returned (``safety=True``; replacements counted as ``safety_overrides``).
@@ -49,7 +65,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .dynamics import error_step, tracking_error
+from .dynamics import error_step, tracking_error, unicycle_step, wrap_angle
 from .errors import GpijaxError, PolicyFileError
 from .policy_file import PolicyTable
 from .safety import CONTACT_PROBABILITY, SafetyCheck, normalized_clearance, position_stds
@@ -83,6 +99,8 @@ class LookupController:
         safety: apply the last-resort check (:class:`~gpijax.safety.SafetyCheck`).
         guard_turning: the guard prices each next pose for the turning in place it needs
             before it can drive away from an edge it faces (:func:`~gpijax.safety.escape_clearance`).
+        rollout_steps: lookahead only: price next errors off the grid by a rollout of at most this
+            many steps (module docstring; 0: the value extension alone).
         turning: the same for the last-resort check (``SafetyCheck(turning=)``); ``None`` (the
             default): where the proposals see that price too (the lookahead with its guard and
             ``guard_turning``). A check that prices what the proposals do not see replaces the
@@ -103,6 +121,7 @@ class LookupController:
         safety: bool = True,
         guard_turning: bool = True,
         turning: bool | None = None,
+        rollout_steps: int = 0,
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -146,6 +165,9 @@ class LookupController:
         self._offsets = np.stack(np.meshgrid(j * h[0], j * h[1], indexing="ij"), -1).reshape(-1, 2)
         self._u_lo, self._u_hi = table.controls.min(axis=0), table.controls.max(axis=0)
         self._far = self.dt * self._u_hi[0]  # the guard's look-ahead: one full-speed step
+        if int(rollout_steps) < 0:
+            raise ValueError(f"rollout_steps must be >= 0, got {rollout_steps}")
+        self.rollout_steps = int(rollout_steps)
         self.reset()
 
     def reset(self) -> None:
@@ -170,6 +192,58 @@ class LookupController:
             excess = self.cost.tracking_cost(ex, ey, eth) - self.cost.tracking_cost(cx, cy, eth)
             v = v + excess / (1.0 - self.gamma)
         return v
+
+    def base_control(self, t: int, poses: np.ndarray) -> np.ndarray:
+        """The rollout's pursuit controls ``(n, 2)`` for ``poses`` ``(n, 3)`` at step ``t``.
+
+        The aim is the first reference point ``r_{t+k}`` (k = 1..T) within reach: at most
+        ``k Δ v_max`` away, less the steps of turning in place towards it at ``ω_max``
+        (the closest to reach when none is). With ``δ`` the heading error to the aim,
+        ``ω = clip(δ/Δ)`` and ``v = clip(v_max max(cos δ, 0))``.
+        """
+        ref, T, dt = self.table.reference, self.T, self.dt
+        (v_lo, w_lo), (v_hi, w_hi) = self._u_lo, self._u_hi
+        k = np.arange(1, T + 1)
+        aims = ref[(t + k) % T, :2]  # (T, 2)
+        d = aims[None, :, :] - poses[:, None, :2]  # (n, T, 2)
+        dist = np.hypot(d[..., 0], d[..., 1])
+        delta = np.abs(wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - poses[:, None, 2]))
+        turn = delta / max(w_hi * dt, 1e-9)
+        slack = dist - dt * v_hi * np.clip(k[None, :] - turn, 0.0, None)
+        first = np.where((slack <= 0).any(axis=1), np.argmax(slack <= 0, axis=1), slack.argmin(1))
+        aim = d[np.arange(len(poses)), first]
+        delta = wrap_angle(np.arctan2(aim[:, 1], aim[:, 0]) - poses[:, 2])
+        w = np.clip(delta / dt, w_lo, w_hi)
+        v = np.clip(v_hi * np.maximum(np.cos(delta), 0.0), v_lo, v_hi)
+        return np.stack([v, w], axis=-1)
+
+    def rollout_value(self, t: int, poses: np.ndarray) -> np.ndarray:
+        """``Ṽ_t`` of the poses ``(n, 3)`` at step ``t`` by the truncated rollout of
+        :meth:`base_control` (module docstring): the grid's value where the error is on it."""
+        ref, T, g = self.table.reference, self.T, self.grid
+        x = np.array(poses, dtype=float)
+        total = np.zeros(len(x))
+        disc = np.ones(len(x))
+        live = np.arange(len(x))
+        for j in range(self.rollout_steps + 1):
+            tau = (t + j) % T
+            e = tracking_error(x[live], ref[tau])
+            out = g.outside(e)
+            last = j == self.rollout_steps
+            done = ~out | last
+            if done.any():
+                total[live[done]] += disc[live[done]] * self.extended_value(tau, e[done])
+            live, x_l, e = live[~done], x[live[~done]], e[~done]
+            if not len(live):
+                break
+            u = self.base_control(tau, x_l)
+            stage = self.cost.tracking_cost(e[:, 0], e[:, 1], e[:, 2]) + (u**2) @ self.R
+            if self.guard and self.guard_z > 0:
+                stage = stage + self.obstacle_cost * self.barrier(x_l[:, 0], x_l[:, 1])
+            total[live] += disc[live] * stage
+            disc[live] *= self.gamma
+            x[live] = unicycle_step(x_l, u, self.dt)
+        return total
 
     def barrier(
         self, px: np.ndarray, py: np.ndarray, walls: bool = True, state=None, theta=None
@@ -221,7 +295,15 @@ class LookupController:
         """The control of ``controls`` minimising the lookahead score ``J(u)``."""
         ref = self.table.reference
         nxt = error_step(e[None, :], controls, ref[t], ref[t + 1], self.dt)
-        score = stage_u + self.gamma * self.extended_value(t + 1, nxt)
+        value = self.extended_value(t + 1, nxt)
+        if self.rollout_steps:
+            far = self.grid.outside(nxt)
+            if far.any():
+                poses = unicycle_step(
+                    np.broadcast_to(state, (int(far.sum()), 3)), controls[far], self.dt
+                )
+                value[far] = self.rollout_value(t + 1, poses)
+        score = stage_u + self.gamma * value
         if self.guard and self.guard_z > 0:
             step = self.dt * controls[:, 0]
             px = state[0] + step * np.cos(state[2])

@@ -1,4 +1,5 @@
 import dataclasses
+import math
 import subprocess
 import sys
 
@@ -7,6 +8,7 @@ import pytest
 
 from gpijax import Scenario, SimpleController, run_seeds
 from gpijax.cache import solve_cached
+from gpijax.dynamics import tracking_error
 from gpijax.lookup import LookupController
 from gpijax.policy_file import load_policy
 from gpijax.scenario_toml import dumps_toml
@@ -145,3 +147,124 @@ def test_off_grid_robot_does_not_park_facing_a_disc():
     # the guard's price of the turning in place a pose needs does the same job on its own
     n_turning, _ = parked(LookupController(tab, guard_ahead=0.0))
     assert n_turning == 0
+
+
+def _pursuit_by_hand(ctrl, t, pose):
+    """The rollout's base control for one pose, in plain Python (the docstring's rule)."""
+    ref, T, dt = ctrl.table.reference, ctrl.T, ctrl.dt
+    (v_lo, w_lo), (v_hi, w_hi) = ctrl.table.controls.min(0), ctrl.table.controls.max(0)
+
+    def wrap(a):
+        return (a + math.pi) % (2 * math.pi) - math.pi
+
+    best = None
+    for k in range(1, T + 1):
+        ax, ay = ref[(t + k) % T, 0] - pose[0], ref[(t + k) % T, 1] - pose[1]
+        turn = abs(wrap(math.atan2(ay, ax) - pose[2])) / (w_hi * dt)
+        slack = math.hypot(ax, ay) - dt * v_hi * max(k - turn, 0.0)
+        if slack <= 0:
+            best = (ax, ay)
+            break
+        if best is None or slack < best[2]:
+            best = (ax, ay, slack)
+    delta = wrap(math.atan2(best[1], best[0]) - pose[2])
+    w = min(max(delta / dt, w_lo), w_hi)
+    v = min(max(v_hi * max(math.cos(delta), 0.0), v_lo), v_hi)
+    return v, w
+
+
+def _rollout_by_hand(ctrl, t, pose, steps):
+    """Truncated rollout of the pursuit from ``pose`` at step ``t``, one pose at a time."""
+    ref, T, g, c = ctrl.table.reference, ctrl.T, ctrl.grid, ctrl.cost
+    x, total, disc = [float(a) for a in pose], 0.0, 1.0
+    for j in range(steps + 1):
+        r = ref[(t + j) % T]
+        e = np.array([x[0] - r[0], x[1] - r[1], (x[2] - r[2] + math.pi) % (2 * math.pi) - math.pi])
+        if (abs(e[0]) <= g.extent and abs(e[1]) <= g.extent) or j == steps:
+            return total + disc * float(ctrl.extended_value((t + j) % T, e[None])[0])
+        v, w = _pursuit_by_hand(ctrl, (t + j) % T, x)
+        cc = 1.0 - math.cos(e[2])
+        stage = c.Q[0] * e[0] ** 2 + c.Q[1] * e[1] ** 2 + c.q * cc**2 + 2 * c.qh * cc
+        stage += c.qn * math.sqrt(e[0] ** 2 + e[1] ** 2 + 2 * cc) + c.R[0] * v**2 + c.R[1] * w**2
+        total += disc * stage
+        disc *= c.gamma
+        x = [
+            x[0] + ctrl.dt * v * math.cos(x[2]),
+            x[1] + ctrl.dt * v * math.sin(x[2]),
+            x[2] + ctrl.dt * w,
+        ]
+    raise AssertionError("unreachable")
+
+
+def test_pursuit_base_control_by_hand(policy):
+    s, tab = policy
+    ctrl = LookupController(tab, rollout_steps=20)
+    rng = np.random.default_rng(3)
+    poses = np.column_stack([rng.uniform(-2.8, 2.8, (40, 2)), rng.uniform(-np.pi, np.pi, 40)])
+    got = ctrl.base_control(5, poses)
+    want = np.array([_pursuit_by_hand(ctrl, 5, p) for p in poses])
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    # the hand-checkable ends: a reachable point dead ahead is driven at at full speed, no turn
+    r = tab.reference[6]
+    ahead = np.array([[r[0] - 0.3, r[1], 0.0]])
+    np.testing.assert_allclose(ctrl.base_control(5, ahead), [[tab.controls[:, 0].max(), 0.0]])
+    # facing away from everything the reference will do: turn at the limit, do not drive
+    behind = np.array([[5.0, 0.0, 0.0]])
+    v, w = ctrl.base_control(5, behind)[0]
+    assert v == 0.0 and abs(w) == tab.controls[:, 1].max()
+
+
+@pytest.mark.parametrize("steps", [1, 5, 20])
+def test_rollout_value_by_hand(policy, steps):
+    """Far poses: the vectorised rollout against a pose-at-a-time loop of the same rule."""
+    s, tab = policy
+    ctrl = LookupController(tab, rollout_steps=steps, guard=False)
+    rng = np.random.default_rng(steps)
+    ref = tab.reference[3]
+    poses = np.column_stack(
+        [ref[0] + rng.uniform(-3, 3, 30), ref[1] + rng.uniform(-3, 3, 30), rng.uniform(-3, 3, 30)]
+    )
+    got = ctrl.rollout_value(3, poses)
+    want = [_rollout_by_hand(ctrl, 3, p, steps) for p in poses]
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+
+
+def test_rollout_is_the_solved_value_on_the_grid(policy):
+    """On the grid the rollout is the table's value; a state whose every next error stays on the
+    grid gets the control of the plain lookahead, bit for bit."""
+    s, tab = policy
+    roll = LookupController(tab, rollout_steps=20)
+    plain = LookupController(tab)
+    rng = np.random.default_rng(0)
+    for k in range(30):
+        t = k % roll.T
+        r = tab.reference[t]
+        e = np.append(rng.uniform(-0.05, 0.05, 2), rng.uniform(-np.pi, np.pi))
+        pose = r + e
+        e = tracking_error(pose, r)
+        np.testing.assert_array_equal(
+            roll.rollout_value(t, pose[None]), roll.extended_value(t, e[None])
+        )
+        assert roll.control(k, pose) == plain.control(k, pose)
+    assert roll.clamped == 0
+
+
+def test_rollout_meets_the_reference_sooner_from_a_corner():
+    """`corner-start`, noise-free: the extension pulls at the reference's present point and the
+    robot waits where the reference was; the rollout prices the way to meet it, so the robot is
+    off the grid for fewer steps and tracks better over the first 30."""
+    from gpijax.scenario import load_scenario
+    from gpijax.simulation import simulate
+
+    s = load_scenario("corner-start", overrides=["episode.steps=30"])
+    tab, _ = solve_cached(s, SolverSettings(res=(11, 11, 20), controls=(6, 11)))
+    runs = {n: LookupController(tab, rollout_steps=n) for n in (0, 20)}
+    eps = {n: simulate(s, c, noise=False) for n, c in runs.items()}
+    assert runs[20].clamped < runs[0].clamped
+    assert eps[20].scores["tracking_error"] < eps[0].scores["tracking_error"]
+    assert eps[20].scores["collision_steps"] == 0 and eps[20].scores["outside_steps"] == 0
+
+
+def test_rollout_steps_must_be_a_count(policy):
+    with pytest.raises(ValueError, match="rollout_steps"):
+        LookupController(policy[1], rollout_steps=-1)
