@@ -275,6 +275,7 @@ docs/scenario.md in the source tree."""
 
 def _add_simulate(sub) -> None:
     from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE
+    from .settings import DEFAULT_ROLLOUT_STEPS, MAX_ROLLOUT_STEPS
     from .settings import LOOKUP_MODES as MODES
 
     sim = sub.add_parser(
@@ -309,6 +310,14 @@ def _add_simulate(sub) -> None:
         dest="extend",
         action="store_false",
         help="GPI lookahead: clamp errors beyond the grid instead of extending the value there",
+    )
+    sim.add_argument(
+        "--rollout-steps",
+        type=integer_arg(0, MAX_ROLLOUT_STEPS),
+        default=DEFAULT_ROLLOUT_STEPS,
+        metavar="N",
+        help="GPI lookahead: price next errors beyond the grid by a pursuit rollout of at most N "
+        f"steps (0: the value extension alone; default {DEFAULT_ROLLOUT_STEPS})",
     )
     sim.add_argument(
         "--no-guard",

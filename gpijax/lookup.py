@@ -48,7 +48,11 @@ on it alone:
 
   ``m`` the first step on the grid (or ``H``, with the value extension there). The extension's
   excess cost "as if it persisted" knows nothing of where the reference goes, so it pulls at
-  the reference's present point; the rollout prices the way to meet it.
+  the reference's present point; the rollout prices the way to meet it. Each is the price of
+  one way back to the grid, and a candidate gets the cheaper of the two (as a rollout with
+  several base policies keeps the best one's cost): the pursuit runs straight at its aim, and
+  where an obstacle the reference runs through is in the way its barrier makes it dear, while
+  the extension with the guard's look-ahead goes round.
 
 Steps whose error lies beyond the grid are counted (``clamped``; ``clamped_steps`` in the scores).
 Every control passes the last-resort check of :class:`~gpijax.safety.SafetyCheck` before it is
@@ -70,8 +74,8 @@ from .errors import GpijaxError, PolicyFileError
 from .policy_file import PolicyTable
 from .safety import CONTACT_PROBABILITY, SafetyCheck, normalized_clearance, position_stds
 from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE  # the one default (CLI, demo, notebooks)
+from .settings import DEFAULT_ROLLOUT_STEPS, SolverSettings
 from .settings import LOOKUP_MODES as MODES
-from .settings import SolverSettings
 from .solution import Solution
 
 __all__ = ["LookupController", "MODES", "DEFAULT_MODE"]
@@ -100,7 +104,8 @@ class LookupController:
         guard_turning: the guard prices each next pose for the turning in place it needs
             before it can drive away from an edge it faces (:func:`~gpijax.safety.escape_clearance`).
         rollout_steps: lookahead only: price next errors off the grid by a rollout of at most this
-            many steps (module docstring; 0: the value extension alone).
+            many steps (module docstring; 0: the value extension alone; the default
+            :data:`~gpijax.settings.DEFAULT_ROLLOUT_STEPS` was chosen on the suite).
         turning: the same for the last-resort check (``SafetyCheck(turning=)``); ``None`` (the
             default): where the proposals see that price too (the lookahead with its guard and
             ``guard_turning``). A check that prices what the proposals do not see replaces the
@@ -121,7 +126,7 @@ class LookupController:
         safety: bool = True,
         guard_turning: bool = True,
         turning: bool | None = None,
-        rollout_steps: int = 0,
+        rollout_steps: int = DEFAULT_ROLLOUT_STEPS,
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -302,7 +307,8 @@ class LookupController:
                 poses = unicycle_step(
                     np.broadcast_to(state, (int(far.sum()), 3)), controls[far], self.dt
                 )
-                value[far] = self.rollout_value(t + 1, poses)
+                # the cheaper of the two ways back to the grid each estimate prices
+                value[far] = np.minimum(value[far], self.rollout_value(t + 1, poses))
         score = stage_u + self.gamma * value
         if self.guard and self.guard_z > 0:
             step = self.dt * controls[:, 0]

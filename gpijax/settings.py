@@ -24,6 +24,11 @@ TRANSITIONS = ("interp", "gaussian")
 #: h5py-free, so the CLI can list them without importing the lookup module).
 LOOKUP_MODES = ("nearest", "multilinear", "lookahead")
 DEFAULT_LOOKUP_MODE = "lookahead"
+#: The lookahead's rollout off the grid: at most this many pursuit steps
+#: (:class:`~gpijax.lookup.LookupController` ``rollout_steps``, ``--rollout-steps``; 0: none).
+DEFAULT_ROLLOUT_STEPS = 20
+#: Most rollout steps accepted (a rollout longer than a few reference periods prices nothing more).
+MAX_ROLLOUT_STEPS = 1000
 #: Most nodes along one axis of the error grid.
 MAX_AXIS_NODES = 1000
 #: Most controls ``NV * NW`` (the improvement unrolls a loop over them: compile time grows with it).

@@ -98,6 +98,8 @@ ARG_CASES = [
     ("--seeds", ["simulate", "--seeds", "0"]),
     ("--seeds", ["simulate", "--seeds", "-3"]),
     ("--seeds", ["simulate", "--seeds", "1000000000"]),
+    ("--rollout-steps", ["simulate", "--rollout-steps", "-1"]),
+    ("--rollout-steps", ["simulate", "--rollout-steps", "two"]),
     ("--seeds", ["simulate", "--seeds", "nan"]),
     ("--controller", ["simulate", "--controller", "magic"]),
     ("--lookup", ["simulate", "--lookup", "far"]),

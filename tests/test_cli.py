@@ -187,13 +187,28 @@ def test_safety_flags_reach_both_controllers():
     assert make_controller(build_parser().parse_args(argv + ["--no-safety"]), s).safety is False
 
 
+def test_rollout_steps_flag_reaches_the_lookup():
+    from gpijax.cli import build_parser, make_controller
+    from gpijax.scenario import Scenario
+    from gpijax.settings import DEFAULT_ROLLOUT_STEPS
+
+    s = Scenario()
+    argv = ["simulate", "--controller", "gpi", "--res", "5x5x8", "--controls", "3x3"]
+    assert (
+        make_controller(build_parser().parse_args(argv), s).rollout_steps == DEFAULT_ROLLOUT_STEPS
+    )
+    ctrl = make_controller(build_parser().parse_args(argv + ["--rollout-steps", "0"]), s)
+    assert ctrl.rollout_steps == 0
+
+
 # ----------------------------------------------------------------------------- settings flags
 
 #: The flags of each command that are not a settings field.
 OTHER_FLAGS = {
     "simulate": {
         "-h", "--help", "--controller", "--scenario", "--preset", "--set", "--seeds", "--json",
-        "--plot", "--animate", "--policy", "--lookup", "--no-extend", "--no-guard", "--devices",
+        "--plot", "--animate", "--policy", "--lookup", "--no-extend", "--no-guard", "--rollout-steps",
+        "--devices",
         "--max-memory", "--quiet",
     },
     "solve": {

@@ -8,7 +8,7 @@ import pytest
 
 from gpijax import Scenario, SimpleController, run_seeds
 from gpijax.cache import solve_cached
-from gpijax.dynamics import tracking_error
+from gpijax.dynamics import tracking_error, unicycle_step
 from gpijax.lookup import LookupController
 from gpijax.policy_file import load_policy
 from gpijax.scenario_toml import dumps_toml
@@ -268,3 +268,25 @@ def test_rollout_meets_the_reference_sooner_from_a_corner():
 def test_rollout_steps_must_be_a_count(policy):
     with pytest.raises(ValueError, match="rollout_steps"):
         LookupController(policy[1], rollout_steps=-1)
+
+
+def test_off_grid_candidates_get_the_cheaper_of_extension_and_rollout(policy, monkeypatch):
+    """Off the grid a candidate's value is min(extension, rollout): a rollout dearer than every
+    extension leaves the plain lookahead's control; a rollout that makes one candidate cheapest
+    picks that candidate."""
+    s, tab = policy
+    ref = tab.reference[4]
+    state = np.array([ref[0] - 2.5, ref[1] + 0.4, 0.3])
+    plain = LookupController(tab, guard=False, safety=False).control(4, state)
+    roll = LookupController(tab, rollout_steps=20, guard=False, safety=False)
+    monkeypatch.setattr(roll, "rollout_value", lambda t, poses: np.full(len(poses), np.inf))
+    assert roll.control(4, state) == plain
+    target = tab.controls[7]  # (v, ω) far from what the plain lookahead picks
+    assert not np.allclose(target, plain)
+
+    def cheap_at_target(t, poses):
+        want = unicycle_step(state, target, roll.dt)
+        return np.where(np.all(np.isclose(poses, want), axis=1), -1e9, 1e9)
+
+    monkeypatch.setattr(roll, "rollout_value", cheap_at_target)
+    np.testing.assert_allclose(roll.control(4, state), target)
