@@ -126,6 +126,7 @@ SUITE_RESULTS = (
     "suite_report",
     "suite_bound",
     "suite_choose_gpi",
+    "suite_choose_gpi_rollout",
     "suite_choose_cec",
     "suite_stress",
 )
@@ -189,22 +190,31 @@ def _suite_choose_sections() -> list[Section]:
     """The alternatives behind the GPI and the CEC defaults, on the choosing seeds."""
     from benchmarks.bench_suite import COLUMNS
 
+    titles = {
+        "gpi": ("Choosing the GPI defaults on the suite", ""),
+        "gpi_rollout": (
+            "Choosing the lookahead's rollout off the grid",
+            " `gpi default` is the lookahead of that run (2026-12-20), the value extension alone;"
+            " `rollout 20 steps` became the default.",
+        ),
+        "cec": ("Choosing the CEC defaults on the suite", ""),
+    }
     out = []
-    for which in ("gpi", "cec"):
+    for which, (title, note) in titles.items():
         choose, quick = _load(f"suite_choose_{which}")
         if not choose:
             continue
         seeds = choose["seeds"]
         body = (
             f"Seeds {seeds[0]}..{seeds[-1]} of every suite scenario (the seeds defaults are chosen on;"
-            " the suite table above reports on other seeds).\n\n"
+            f" the suite table above reports on other seeds).{note}\n\n"
             + table(choose["summary"], list(choose["summary"][0]))
             + "\n\nPer scenario:\n\n"
             + table(
                 choose["rows"], COLUMNS + ["clamped_steps", "stopped_in_margin", "safety_overrides"]
             )
         )
-        out.append((f"Choosing the {which.upper()} defaults on the suite" + _tag(quick), body))
+        out.append((title + _tag(quick), body))
     return out
 
 
