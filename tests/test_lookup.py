@@ -80,7 +80,10 @@ def test_lookahead_at_nodes_is_the_solvers_greedy_policy(tmp_path):
     T, S = g.period, g.states_per_slice
     V = tab.value.reshape(-1).astype(float)
     Q = arr["stage_cost"] + arr["gamma"] * np.sum(arr["prob"] * V[arr["next_index"]], axis=-1)
-    ctrl = LookupController(tab, "lookahead", extend=False, guard=False, safety=False)
+    # the solver clamps next errors to the grid's edge: no extension, no rollout beyond it
+    ctrl = LookupController(
+        tab, "lookahead", extend=False, guard=False, safety=False, rollout_steps=0
+    )
     ref = s.reference_table()
     worst = 0.0
     for t in range(T):
@@ -126,9 +129,9 @@ def test_off_grid_state_steers_back_and_guard_sees_obstacles(policy):
 
 def test_off_grid_robot_does_not_park_facing_a_disc():
     """`disc-between`: the straight way back to the reference runs through a disc. Without the
-    look-ahead part of the guard (and without the price of turning) the robot stops at the margin
-    facing the disc (where noise would push it in); with it, it turns away and goes round,
-    noise-free, never stopping next to it."""
+    look-ahead part of the guard (and without the price of turning, and without the rollout) the
+    robot stops at the margin facing the disc (where noise would push it in); with any of them, it
+    turns away and goes round, noise-free, never stopping next to it."""
     from gpijax.scenario import load_scenario
     from gpijax.simulation import simulate
 
@@ -141,12 +144,16 @@ def test_off_grid_robot_does_not_park_facing_a_disc():
         return int(np.sum((ep.controls[:, 0] < 0.05) & (clr < 0.2))), ep.scores
 
     n_default, sc = parked(LookupController(tab))
-    n_myopic, _ = parked(LookupController(tab, guard_ahead=0.0, guard_turning=False))
+    myopic = {"guard_ahead": 0.0, "guard_turning": False}
+    n_myopic, _ = parked(LookupController(tab, rollout_steps=0, **myopic))
     assert n_default == 0 and sc["collision_steps"] == 0 and sc["min_clearance"] > 0.1
     assert n_myopic > 0  # the case the look-ahead exists for
     # the guard's price of the turning in place a pose needs does the same job on its own
-    n_turning, _ = parked(LookupController(tab, guard_ahead=0.0))
+    n_turning, _ = parked(LookupController(tab, guard_ahead=0.0, rollout_steps=0))
     assert n_turning == 0
+    # and so does the rollout, which prices the barrier along the way back to the grid
+    n_rollout, _ = parked(LookupController(tab, **myopic))
+    assert n_rollout == 0
 
 
 def _pursuit_by_hand(ctrl, t, pose):
@@ -234,7 +241,7 @@ def test_rollout_is_the_solved_value_on_the_grid(policy):
     grid gets the control of the plain lookahead, bit for bit."""
     s, tab = policy
     roll = LookupController(tab, rollout_steps=20)
-    plain = LookupController(tab)
+    plain = LookupController(tab, rollout_steps=0)
     rng = np.random.default_rng(0)
     for k in range(30):
         t = k % roll.T
@@ -277,7 +284,7 @@ def test_off_grid_candidates_get_the_cheaper_of_extension_and_rollout(policy, mo
     s, tab = policy
     ref = tab.reference[4]
     state = np.array([ref[0] - 2.5, ref[1] + 0.4, 0.3])
-    plain = LookupController(tab, guard=False, safety=False).control(4, state)
+    plain = LookupController(tab, guard=False, safety=False, rollout_steps=0).control(4, state)
     roll = LookupController(tab, rollout_steps=20, guard=False, safety=False)
     monkeypatch.setattr(roll, "rollout_value", lambda t, poses: np.full(len(poses), np.inf))
     assert roll.control(4, state) == plain
