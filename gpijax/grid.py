@@ -101,6 +101,50 @@ class ErrorGrid:
         ith = np.mod(np.rint(fth), self.nth).astype(np.int64)
         return ix, iy, ith
 
+    def cubic_heading(self, e):
+        """Corner indices ``(ix, iy, ith)`` (each ``(..., 16)``) and weights: linear in
+        ``(e_x, e_y)`` between the 4 surrounding position nodes, cubic in ``e_θ`` through the 4
+        surrounding heading nodes (Catmull-Rom, periodic).
+
+        With ``a`` the fraction of ``e_θ`` between heading nodes ``k`` and ``k + 1``, the weights
+        of nodes ``k - 1 .. k + 2`` are
+        ``((-a³ + 2a² - a)/2, (3a³ - 5a² + 2)/2, (-3a³ + 4a² + a)/2, (a³ - a²)/2)``: they sum to
+        1, reproduce quadratics in ``e_θ`` exactly and equal the node's value at a node (weights
+        ``(0, 1, 0, 0)`` at ``a = 0``). Positions are clamped to the grid as in
+        :meth:`multilinear`.
+
+        Example::
+
+            >>> g = ErrorGrid(nx=3, ny=3, nth=8, extent=1.0, period=1)
+            >>> ix, iy, ith, w = g.cubic_heading(np.array([0.0, 0.0, -math.pi]))
+            >>> float(w.sum()), int(ith[w.argmax()])
+            (1.0, 0)
+        """
+        fx, fy, fth = self.fractional_index(e)
+        fx = np.clip(fx, 0.0, self.nx - 1.0)
+        fy = np.clip(fy, 0.0, self.ny - 1.0)
+        x0 = np.clip(np.floor(fx), 0, self.nx - 2).astype(np.int64)
+        y0 = np.clip(np.floor(fy), 0, self.ny - 2).astype(np.int64)
+        t0 = np.floor(fth).astype(np.int64)
+        ax, ay, a = fx - x0, fy - y0, fth - t0
+        a2, a3 = a * a, a * a * a
+        wth = (
+            (-a3 + 2 * a2 - a) / 2,
+            (3 * a3 - 5 * a2 + 2) / 2,
+            (-3 * a3 + 4 * a2 + a) / 2,
+            (a3 - a2) / 2,
+        )
+        ix, iy, ith, w = [], [], [], []
+        for dx in (0, 1):
+            for dy in (0, 1):
+                wxy = (ax if dx else 1 - ax) * (ay if dy else 1 - ay)
+                for dt, wt in zip((-1, 0, 1, 2), wth, strict=True):
+                    ix.append(x0 + dx)
+                    iy.append(y0 + dy)
+                    ith.append(np.mod(t0 + dt, self.nth))
+                    w.append(wxy * wt)
+        return np.stack(ix, -1), np.stack(iy, -1), np.stack(ith, -1), np.stack(w, -1)
+
     def multilinear(self, e):
         """Corner indices ``(ix, iy, ith)`` (each ``(..., 8)``) and weights of multilinear interpolation."""
         fx, fy, fth = self.fractional_index(e)

@@ -78,7 +78,10 @@ from .settings import DEFAULT_ROLLOUT_STEPS, SolverSettings
 from .settings import LOOKUP_MODES as MODES
 from .solution import Solution
 
-__all__ = ["LookupController", "MODES", "DEFAULT_MODE"]
+__all__ = ["LookupController", "MODES", "DEFAULT_MODE", "HEADING_INTERPS"]
+
+#: How the lookahead reads the value between heading nodes (``heading_interp``).
+HEADING_INTERPS = ("linear", "cubic")
 
 
 class LookupController:
@@ -106,6 +109,9 @@ class LookupController:
         rollout_steps: lookahead only: price next errors off the grid by a rollout of at most this
             many steps (module docstring; 0: the value extension alone; the default
             :data:`~gpijax.settings.DEFAULT_ROLLOUT_STEPS` was chosen on the suite).
+        heading_interp: lookahead only: how the value is read between heading nodes,
+            ``"linear"`` (multilinear in all three errors) or ``"cubic"`` (Catmull-Rom in ``e_θ``,
+            linear in position: :meth:`~gpijax.grid.ErrorGrid.cubic_heading`).
         turning: the same for the last-resort check (``SafetyCheck(turning=)``); ``None`` (the
             default): where the proposals see that price too (the lookahead with its guard and
             ``guard_turning``). A check that prices what the proposals do not see replaces the
@@ -127,6 +133,7 @@ class LookupController:
         guard_turning: bool = True,
         turning: bool | None = None,
         rollout_steps: int = DEFAULT_ROLLOUT_STEPS,
+        heading_interp: str = "linear",
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -170,6 +177,11 @@ class LookupController:
         self._offsets = np.stack(np.meshgrid(j * h[0], j * h[1], indexing="ij"), -1).reshape(-1, 2)
         self._u_lo, self._u_hi = table.controls.min(axis=0), table.controls.max(axis=0)
         self._far = self.dt * self._u_hi[0]  # the guard's look-ahead: one full-speed step
+        if heading_interp not in HEADING_INTERPS:
+            raise ValueError(
+                f"heading_interp must be one of {HEADING_INTERPS}, got {heading_interp!r}"
+            )
+        self.heading_interp = heading_interp
         if int(rollout_steps) < 0:
             raise ValueError(f"rollout_steps must be >= 0, got {rollout_steps}")
         self.rollout_steps = int(rollout_steps)
@@ -186,9 +198,12 @@ class LookupController:
         return {"clamped_steps": int(self.clamped), "safety_overrides": int(self.overrides)}
 
     def extended_value(self, t: int, e: np.ndarray) -> np.ndarray:
-        """``Ṽ_t(e)`` for errors ``e`` of shape ``(..., 3)`` (multilinear inside, extended outside)."""
+        """``Ṽ_t(e)`` for errors ``e`` of shape ``(..., 3)``: on the grid read as ``heading_interp``
+        says (:meth:`~gpijax.grid.ErrorGrid.multilinear` or
+        :meth:`~gpijax.grid.ErrorGrid.cubic_heading`), beyond it extended."""
         g, tab = self.grid, self.table
-        ix, iy, ith, w = g.multilinear(e)
+        read = g.cubic_heading if self.heading_interp == "cubic" else g.multilinear
+        ix, iy, ith, w = read(e)
         v = np.sum(w * tab.value[t % self.T, ix, iy, ith], axis=-1)
         if self.extend:
             E = g.extent

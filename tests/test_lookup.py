@@ -297,3 +297,16 @@ def test_off_grid_candidates_get_the_cheaper_of_extension_and_rollout(policy, mo
 
     monkeypatch.setattr(roll, "rollout_value", cheap_at_target)
     np.testing.assert_allclose(roll.control(4, state), target)
+
+
+def test_heading_interp_reads_the_table_at_nodes_and_differs_between(policy):
+    s, tab = policy
+    lin = LookupController(tab, heading_interp="linear")
+    cub = LookupController(tab, heading_interp="cubic")
+    g = tab.grid
+    nodes = np.stack(np.meshgrid(g.ex, g.ey, g.eth, indexing="ij"), -1).reshape(-1, 3)
+    np.testing.assert_allclose(cub.extended_value(3, nodes), tab.value[3].reshape(-1), rtol=1e-6)
+    mid = nodes + np.array([0.0, 0.0, 0.5 * g.hth])
+    assert np.max(np.abs(cub.extended_value(3, mid) - lin.extended_value(3, mid))) > 1e-3
+    with pytest.raises(ValueError, match="heading_interp"):
+        LookupController(tab, heading_interp="spline")
