@@ -48,7 +48,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "lookahead refine 3": ([], {}, {"refine": 3}),
     "no rollout (2026-12-19)": ([], {}, {"rollout_steps": 0}),
     "rollout 10 steps": ([], {}, {"rollout_steps": 10}),
-    "heading cubic": ([], {}, {"heading_interp": "cubic"}),
+    "heading linear (2026-12-20)": ([], {}, {"heading_interp": "linear"}),
     "no last-resort check": ([], {}, {"safety": False}),
     "solve margin 0.19 m": ([], {"obstacle_margin": 0.19}, {}),
     "guard 0.12 m, no check (2026-12-18)": ([], {}, {"guard_margin": 0.12, "safety": False}),

@@ -274,8 +274,13 @@ docs/scenario.md in the source tree."""
 
 
 def _add_simulate(sub) -> None:
+    from .settings import (
+        DEFAULT_HEADING_INTERP,
+        DEFAULT_ROLLOUT_STEPS,
+        HEADING_INTERPS,
+        MAX_ROLLOUT_STEPS,
+    )
     from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE
-    from .settings import DEFAULT_ROLLOUT_STEPS, MAX_ROLLOUT_STEPS
     from .settings import LOOKUP_MODES as MODES
 
     sim = sub.add_parser(
@@ -318,6 +323,13 @@ def _add_simulate(sub) -> None:
         metavar="N",
         help="GPI lookahead: price next errors beyond the grid by a pursuit rollout of at most N "
         f"steps (0: the value extension alone; default {DEFAULT_ROLLOUT_STEPS})",
+    )
+    sim.add_argument(
+        "--heading-interp",
+        choices=HEADING_INTERPS,
+        default=DEFAULT_HEADING_INTERP,
+        help="GPI lookahead: read the value between heading nodes cubically (Catmull-Rom) or "
+        f"linearly (default {DEFAULT_HEADING_INTERP})",
     )
     sim.add_argument(
         "--no-guard",

@@ -73,15 +73,12 @@ from .dynamics import error_step, tracking_error, unicycle_step, wrap_angle
 from .errors import GpijaxError, PolicyFileError
 from .policy_file import PolicyTable
 from .safety import CONTACT_PROBABILITY, SafetyCheck, normalized_clearance, position_stds
+from .settings import DEFAULT_HEADING_INTERP, DEFAULT_ROLLOUT_STEPS, HEADING_INTERPS, SolverSettings
 from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE  # the one default (CLI, demo, notebooks)
-from .settings import DEFAULT_ROLLOUT_STEPS, SolverSettings
 from .settings import LOOKUP_MODES as MODES
 from .solution import Solution
 
 __all__ = ["LookupController", "MODES", "DEFAULT_MODE", "HEADING_INTERPS"]
-
-#: How the lookahead reads the value between heading nodes (``heading_interp``).
-HEADING_INTERPS = ("linear", "cubic")
 
 
 class LookupController:
@@ -111,7 +108,8 @@ class LookupController:
             :data:`~gpijax.settings.DEFAULT_ROLLOUT_STEPS` was chosen on the suite).
         heading_interp: lookahead only: how the value is read between heading nodes,
             ``"linear"`` (multilinear in all three errors) or ``"cubic"`` (Catmull-Rom in ``e_θ``,
-            linear in position: :meth:`~gpijax.grid.ErrorGrid.cubic_heading`).
+            linear in position: :meth:`~gpijax.grid.ErrorGrid.cubic_heading`; the default
+            :data:`~gpijax.settings.DEFAULT_HEADING_INTERP`, chosen on the suite).
         turning: the same for the last-resort check (``SafetyCheck(turning=)``); ``None`` (the
             default): where the proposals see that price too (the lookahead with its guard and
             ``guard_turning``). A check that prices what the proposals do not see replaces the
@@ -133,7 +131,7 @@ class LookupController:
         guard_turning: bool = True,
         turning: bool | None = None,
         rollout_steps: int = DEFAULT_ROLLOUT_STEPS,
-        heading_interp: str = "linear",
+        heading_interp: str = DEFAULT_HEADING_INTERP,
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")

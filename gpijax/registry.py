@@ -33,7 +33,7 @@ from typing import Any
 
 from .errors import GpijaxError
 from .flags import field_specs
-from .settings import DEFAULT_ROLLOUT_STEPS, SolverSettings
+from .settings import DEFAULT_HEADING_INTERP, DEFAULT_ROLLOUT_STEPS, SolverSettings
 
 #: The entry-point group other packages register their controllers through.
 ENTRY_POINT_GROUP = "gpijax.controllers"
@@ -192,6 +192,7 @@ def _make_gpi(scenario, options):
         extend=options.extend,
         guard=options.guard,
         rollout_steps=getattr(options, "rollout_steps", DEFAULT_ROLLOUT_STEPS),
+        heading_interp=getattr(options, "heading_interp", DEFAULT_HEADING_INTERP),
         contact_probability=options.contact_probability,
         safety=options.safety,
     )

@@ -27,6 +27,10 @@ DEFAULT_LOOKUP_MODE = "lookahead"
 #: The lookahead's rollout off the grid: at most this many pursuit steps
 #: (:class:`~gpijax.lookup.LookupController` ``rollout_steps``, ``--rollout-steps``; 0: none).
 DEFAULT_ROLLOUT_STEPS = 20
+#: How the lookahead reads the value between heading nodes (``heading_interp``,
+#: ``--heading-interp``): Catmull-Rom in e_θ (chosen on the suite), or multilinear.
+HEADING_INTERPS = ("linear", "cubic")
+DEFAULT_HEADING_INTERP = "cubic"
 #: Most rollout steps accepted (a rollout longer than a few reference periods prices nothing more).
 MAX_ROLLOUT_STEPS = 1000
 #: Most nodes along one axis of the error grid.
