@@ -100,6 +100,7 @@ ARG_CASES = [
     ("--seeds", ["simulate", "--seeds", "1000000000"]),
     ("--rollout-steps", ["simulate", "--rollout-steps", "-1"]),
     ("--rollout-steps", ["simulate", "--rollout-steps", "two"]),
+    ("--heading-interp", ["simulate", "--heading-interp", "spline"]),
     ("--seeds", ["simulate", "--seeds", "nan"]),
     ("--controller", ["simulate", "--controller", "magic"]),
     ("--lookup", ["simulate", "--lookup", "far"]),

@@ -80,9 +80,16 @@ def test_lookahead_at_nodes_is_the_solvers_greedy_policy(tmp_path):
     T, S = g.period, g.states_per_slice
     V = tab.value.reshape(-1).astype(float)
     Q = arr["stage_cost"] + arr["gamma"] * np.sum(arr["prob"] * V[arr["next_index"]], axis=-1)
-    # the solver clamps next errors to the grid's edge: no extension, no rollout beyond it
+    # the solver clamps next errors to the grid's edge (no extension, no rollout beyond it) and
+    # reads V multilinearly at the mean (`interp`, no noise)
     ctrl = LookupController(
-        tab, "lookahead", extend=False, guard=False, safety=False, rollout_steps=0
+        tab,
+        "lookahead",
+        extend=False,
+        guard=False,
+        safety=False,
+        rollout_steps=0,
+        heading_interp="linear",
     )
     ref = s.reference_table()
     worst = 0.0
@@ -145,7 +152,9 @@ def test_off_grid_robot_does_not_park_facing_a_disc():
 
     n_default, sc = parked(LookupController(tab))
     myopic = {"guard_ahead": 0.0, "guard_turning": False}
-    n_myopic, _ = parked(LookupController(tab, rollout_steps=0, **myopic))
+    # (the linear heading read, under which the look-ahead was introduced; noise-free, the cubic
+    # read happens to turn away here on its own)
+    n_myopic, _ = parked(LookupController(tab, rollout_steps=0, heading_interp="linear", **myopic))
     assert n_default == 0 and sc["collision_steps"] == 0 and sc["min_clearance"] > 0.1
     assert n_myopic > 0  # the case the look-ahead exists for
     # the guard's price of the turning in place a pose needs does the same job on its own
