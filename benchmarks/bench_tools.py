@@ -192,7 +192,7 @@ def bench_latency(quick: bool) -> dict:
     from cec import CECController, CECSettings
     from gpijax.cache import solve_cached
     from gpijax.lookup import LookupController
-    from gpijax.scenario import Scenario
+    from gpijax.scenario import Scenario, load_scenario
     from gpijax.settings import SolverSettings
     from gpijax.simulation import simulate
 
@@ -206,16 +206,33 @@ def bench_latency(quick: bool) -> dict:
     ctrls["lookup-lookahead one-step guard"] = LookupController(
         tab, "lookahead", guard_turning=False, turning=False
     )
+    # the value read linearly in heading (before 2026-12-20's cubic read), in the same run
+    ctrls["lookup-lookahead linear heading"] = LookupController(
+        tab, "lookahead", heading_interp="linear"
+    )
     ctrls["cec-ipopt-N10"] = CECController(s, CECSettings(horizon=10))
-    for name, c in ctrls.items():
-        simulate(s, c, seed=99, steps=5)
-        ms = np.concatenate([simulate(s, c, seed=k).step_ms for k in range(1 if quick else 3)])
+    runs = [(s, name, c) for name, c in ctrls.items()]
+    # off the grid the lookahead also prices a rollout: corner-start spends its first steps there
+    corner = load_scenario("corner-start")
+    ctab, _ = solve_cached(corner, SolverSettings(res=(11, 11, 20) if quick else (21, 21, 40)))
+    for name, kw in (
+        ("lookup-lookahead", {}),
+        ("lookup-lookahead no rollout", {"rollout_steps": 0}),
+    ):
+        runs.append((corner, name, LookupController(ctab, "lookahead", **kw)))
+    for sc, name, c in runs:
+        simulate(sc, c, seed=99, steps=5)
+        eps = [simulate(sc, c, seed=k) for k in range(1 if quick else 3)]
+        ms = np.concatenate([ep.step_ms for ep in eps])
+        first = np.concatenate([ep.step_ms[:20] for ep in eps])
         rows_out.append(
             {
+                "scenario": "default" if sc is s else "corner-start",
                 "controller": name,
                 "steps": len(ms),
                 "step_ms_median": float(np.median(ms)),
                 "step_ms_p95": float(np.percentile(ms, 95)),
+                "first20_ms_mean": float(np.mean(first)),
             }
         )
     code = "import time; t=time.perf_counter(); import gpijax.lookup; print(time.perf_counter()-t)"

@@ -127,6 +127,7 @@ SUITE_RESULTS = (
     "suite_bound",
     "suite_choose_gpi",
     "suite_choose_gpi_rollout",
+    "suite_choose_gpi_heading",
     "suite_choose_cec",
     "suite_stress",
 )
@@ -196,6 +197,11 @@ def _suite_choose_sections() -> list[Section]:
             "Choosing the lookahead's rollout off the grid",
             " `gpi default` is the lookahead of that run (2026-12-20), the value extension alone;"
             " `rollout 20 steps` became the default.",
+        ),
+        "gpi_heading": (
+            "Choosing the lookahead's heading read",
+            " `gpi default` is the lookahead of that run (2026-12-20, with the rollout), reading the"
+            " value linearly in e_θ; `heading cubic` became the default.",
         ),
         "cec": ("Choosing the CEC defaults on the suite", ""),
     }
