@@ -221,15 +221,29 @@ class LookupController:
         """
         ref, T, dt = self.table.reference, self.T, self.dt
         (v_lo, w_lo), (v_hi, w_hi) = self._u_lo, self._u_hi
-        k = np.arange(1, T + 1)
-        aims = ref[(t + k) % T, :2]  # (T, 2)
-        d = aims[None, :, :] - poses[:, None, :2]  # (n, T, 2)
-        dist = np.hypot(d[..., 0], d[..., 1])
-        delta = np.abs(wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - poses[:, None, 2]))
-        turn = delta / max(w_hi * dt, 1e-9)
-        slack = dist - dt * v_hi * np.clip(k[None, :] - turn, 0.0, None)
-        first = np.where((slack <= 0).any(axis=1), np.argmax(slack <= 0, axis=1), slack.argmin(1))
-        aim = d[np.arange(len(poses)), first]
+        n = len(poses)
+        aim = np.zeros((n, 2))
+        best = np.full(n, np.inf)  # the least slack so far, for poses with no point in reach
+        open_ = np.arange(n)  # poses whose aim is not found yet
+        # k = 1..T in growing chunks: most poses reach a point early (the same elementwise
+        # arithmetic as one (n, T) pass, so the same aims, at a fraction of the work)
+        lo = 1
+        while lo <= T and len(open_):
+            k = np.arange(lo, min(T, 2 * lo + 14) + 1)
+            lo = int(k[-1]) + 1
+            d = ref[(t + k) % T, :2][None, :, :] - poses[open_, None, :2]  # (m, K, 2)
+            dist = np.hypot(d[..., 0], d[..., 1])
+            delta = np.abs(wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - poses[open_, None, 2]))
+            turn = delta / max(w_hi * dt, 1e-9)
+            slack = dist - dt * v_hi * np.clip(k[None, :] - turn, 0.0, None)
+            hit = (slack <= 0).any(axis=1)
+            rows = np.arange(len(open_))
+            aim[open_[hit]] = d[rows[hit], np.argmax(slack[hit] <= 0, axis=1)]
+            low = slack.min(axis=1)
+            better = ~hit & (low < best[open_])  # strict: the first least slack, as argmin
+            aim[open_[better]] = d[rows[better], slack[better].argmin(axis=1)]
+            best[open_[better]] = low[better]
+            open_ = open_[~hit]
         delta = wrap_angle(np.arctan2(aim[:, 1], aim[:, 0]) - poses[:, 2])
         w = np.clip(delta / dt, w_lo, w_hi)
         v = np.clip(v_hi * np.maximum(np.cos(delta), 0.0), v_lo, v_hi)
