@@ -12,7 +12,9 @@ and reads the policy at ``(t, e)``. Modes:
       J(u) = uᵀ R u + γ\, \tilde V_{t+1}(ē'(u)) + c_{obs}\, b(p'(u)),
 
   with ``ē'(u)`` the noise-free next error and ``p'(u) = p + Δ v (\cos θ, \sin θ)`` the noise-free
-  next *position* (the stage cost of the current state does not depend on u).
+  next *position* (the stage cost of the current state does not depend on u). ``V`` is read
+  linearly in position and, by default, cubically in heading
+  (:meth:`~gpijax.grid.ErrorGrid.cubic_heading`, ``heading_interp``).
 
 Off the grid (``|e_x|`` or ``|e_y| > E``) the table knows nothing, so the lookahead does not rely
 on it alone:
@@ -32,10 +34,9 @@ on it alone:
   guard also looks one full-speed step further along the new heading (obstacles only, not walls;
   weight ``guard_ahead``): the extended value pulls straight at the reference, through any
   obstacle in the way, and without this the robot parks at the margin facing it, where noise
-  pushes it in.
-
-- **rollout** (``rollout_steps=H > 0``): a next error off the grid is priced by a truncated
-  rollout instead: from the noise-free next pose, a pursuit base policy (turn towards the first
+  pushes it in;
+- **rollout** (``rollout_steps=H > 0``, the default): a next error off the grid is also priced
+  by a truncated rollout: from the noise-free next pose, a pursuit base policy (turn towards the first
   reference point it can reach in time at full speed, drive at ``v_max cos δ``) is run noise-free
   for at most ``H`` steps, summing the discounted stage costs
   ``ℓ_s(e_j) + u_jᵀ R u_j + c_{obs} b(p_j)`` until the error enters the grid, where the solved
