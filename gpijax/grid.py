@@ -120,25 +120,35 @@ class ErrorGrid:
             >>> float(w.sum()), int(ith[w.argmax()])
             (1.0, 0)
         """
+        x0, y0, t0, ax, ay, a = self._cell(e)
+        a2, a3 = a * a, a * a * a
+        heading = (
+            (-1, (-a3 + 2 * a2 - a) / 2),
+            (0, (3 * a3 - 5 * a2 + 2) / 2),
+            (1, (-3 * a3 + 4 * a2 + a) / 2),
+            (2, (a3 - a2) / 2),
+        )
+        return self._corners(x0, y0, t0, ax, ay, heading)
+
+    def _cell(self, e):
+        """The cell of errors ``e``: lower corner ``(x0, y0, t0)`` (positions clamped to the grid)
+        and the fractions ``(ax, ay, aθ)`` within it."""
         fx, fy, fth = self.fractional_index(e)
         fx = np.clip(fx, 0.0, self.nx - 1.0)
         fy = np.clip(fy, 0.0, self.ny - 1.0)
         x0 = np.clip(np.floor(fx), 0, self.nx - 2).astype(np.int64)
         y0 = np.clip(np.floor(fy), 0, self.ny - 2).astype(np.int64)
         t0 = np.floor(fth).astype(np.int64)
-        ax, ay, a = fx - x0, fy - y0, fth - t0
-        a2, a3 = a * a, a * a * a
-        wth = (
-            (-a3 + 2 * a2 - a) / 2,
-            (3 * a3 - 5 * a2 + 2) / 2,
-            (-3 * a3 + 4 * a2 + a) / 2,
-            (a3 - a2) / 2,
-        )
+        return x0, y0, t0, fx - x0, fy - y0, fth - t0
+
+    def _corners(self, x0, y0, t0, ax, ay, heading):
+        """Indices and weights: bilinear in position times ``heading``, pairs ``(offset, weight)``
+        of heading nodes from ``t0`` (periodic)."""
         ix, iy, ith, w = [], [], [], []
         for dx in (0, 1):
             for dy in (0, 1):
                 wxy = (ax if dx else 1 - ax) * (ay if dy else 1 - ay)
-                for dt, wt in zip((-1, 0, 1, 2), wth, strict=True):
+                for dt, wt in heading:
                     ix.append(x0 + dx)
                     iy.append(y0 + dy)
                     ith.append(np.mod(t0 + dt, self.nth))
@@ -147,21 +157,5 @@ class ErrorGrid:
 
     def multilinear(self, e):
         """Corner indices ``(ix, iy, ith)`` (each ``(..., 8)``) and weights of multilinear interpolation."""
-        fx, fy, fth = self.fractional_index(e)
-        fx = np.clip(fx, 0.0, self.nx - 1.0)
-        fy = np.clip(fy, 0.0, self.ny - 1.0)
-        x0 = np.clip(np.floor(fx), 0, self.nx - 2).astype(np.int64)
-        y0 = np.clip(np.floor(fy), 0, self.ny - 2).astype(np.int64)
-        t0 = np.floor(fth).astype(np.int64)
-        ax, ay, at = fx - x0, fy - y0, fth - t0
-        ix, iy, ith, w = [], [], [], []
-        for dx in (0, 1):
-            for dy in (0, 1):
-                for dt in (0, 1):
-                    ix.append(x0 + dx)
-                    iy.append(y0 + dy)
-                    ith.append(np.mod(t0 + dt, self.nth))
-                    w.append(
-                        (ax if dx else 1 - ax) * (ay if dy else 1 - ay) * (at if dt else 1 - at)
-                    )
-        return np.stack(ix, -1), np.stack(iy, -1), np.stack(ith, -1), np.stack(w, -1)
+        x0, y0, t0, ax, ay, at = self._cell(e)
+        return self._corners(x0, y0, t0, ax, ay, ((0, 1 - at), (1, at)))
