@@ -256,7 +256,7 @@ class LookupController:
         ref, T, g = self.table.reference, self.T, self.grid
         x = np.array(poses, dtype=float)
         total = np.zeros(len(x))
-        disc = np.ones(len(x))
+        disc = 1.0  # γ^j: every pose still rolling is at step j
         live = np.arange(len(x))
         for j in range(self.rollout_steps + 1):
             tau = (t + j) % T
@@ -265,7 +265,7 @@ class LookupController:
             last = j == self.rollout_steps
             done = ~out | last
             if done.any():
-                total[live[done]] += disc[live[done]] * self.extended_value(tau, e[done])
+                total[live[done]] += disc * self.extended_value(tau, e[done])
             live, x_l, e = live[~done], x[live[~done]], e[~done]
             if not len(live):
                 break
@@ -273,8 +273,8 @@ class LookupController:
             stage = self.cost.tracking_cost(e[:, 0], e[:, 1], e[:, 2]) + (u**2) @ self.R
             if self.guard and self.guard_z > 0:
                 stage = stage + self.obstacle_cost * self.barrier(x_l[:, 0], x_l[:, 1])
-            total[live] += disc[live] * stage
-            disc[live] *= self.gamma
+            total[live] += disc * stage
+            disc *= self.gamma
             x[live] = unicycle_step(x_l, u, self.dt)
         return total
 
