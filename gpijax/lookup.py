@@ -181,6 +181,9 @@ class LookupController:
                 f"heading_interp must be one of {HEADING_INTERPS}, got {heading_interp!r}"
             )
         self.heading_interp = heading_interp
+        self._read = (
+            table.grid.cubic_heading if heading_interp == "cubic" else table.grid.multilinear
+        )
         if int(rollout_steps) < 0:
             raise ValueError(f"rollout_steps must be >= 0, got {rollout_steps}")
         self.rollout_steps = int(rollout_steps)
@@ -201,8 +204,7 @@ class LookupController:
         says (:meth:`~gpijax.grid.ErrorGrid.multilinear` or
         :meth:`~gpijax.grid.ErrorGrid.cubic_heading`), beyond it extended."""
         g, tab = self.grid, self.table
-        read = g.cubic_heading if self.heading_interp == "cubic" else g.multilinear
-        ix, iy, ith, w = read(e)
+        ix, iy, ith, w = self._read(e)
         v = np.sum(w * tab.value[t % self.T, ix, iy, ith], axis=-1)
         if self.extend:
             E = g.extent
