@@ -35,7 +35,7 @@ import numpy as np
 
 from benchmarks.common import RESULTS, machine, section_main, seed_row, table
 
-SECTIONS = ("choose_gpi", "choose_cec", "report", "stress", "grids")
+SECTIONS = ("choose_gpi", "choose_cec", "report", "report_variants", "stress", "grids")
 FLOOR_MARGIN = 0.1  # the GPI solve's obstacle margin: plans may pass obstacles at 0.1 m
 
 # Alternatives measured by `choose_gpi`: (scenario overrides, solver settings, lookup options).
@@ -63,6 +63,9 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),
     "contact probability 1e-5": ([], {"contact_probability": 1e-5}),
+    "pose cost 10": ([], {"pose_weight": 10.0}),
+    "pose cost 30": ([], {"pose_weight": 30.0}),
+    "pose cost 100": ([], {"pose_weight": 100.0}),
     "no last-resort check": ([], {"safety": False}),
     "margin 0.14, no check (2026-12-18)": ([], {"margin": 0.14, "safety": False}),
     "ipopt": ([], {"solver": "ipopt"}),
@@ -247,6 +250,23 @@ def bench_choose_gpi(quick: bool) -> dict:
 
 def bench_choose_cec(quick: bool) -> dict:
     return _choose("choose_cec", quick, {}, _selected(CEC_VARIANTS))
+
+
+def bench_report_variants(quick: bool) -> dict:
+    """Controller variants named in ``$GPIJAX_SUITE_VARIANTS`` on the reporting seeds (100..199):
+    an alternative that was not made the default, reported beside it (e.g. the CEC with the pose
+    cost, at the GPI's safety standard). Nothing is chosen on these seeds."""
+    names = [n.strip() for n in os.environ.get("GPIJAX_SUITE_VARIANTS", "").split(";") if n.strip()]
+    if not names:
+        raise SystemExit("report_variants: name the variants in $GPIJAX_SUITE_VARIANTS")
+    gpi = {n: GPI_VARIANTS[n] for n in names if n in GPI_VARIANTS}
+    cec = {n: CEC_VARIANTS[n] for n in names if n in CEC_VARIANTS}
+    if not gpi and not cec:
+        raise SystemExit(f"GPIJAX_SUITE_VARIANTS: none of {names} is a variant here")
+    rows = _run_suite("report_variants", quick, gpi, cec, baseline=False)
+    summary = summarize_variants(rows)
+    print(table(summary, list(summary[0])))
+    return {"seeds": list(_seeds("report_variants", quick)), "rows": rows, "summary": summary}
 
 
 def bench_report(quick: bool) -> dict:

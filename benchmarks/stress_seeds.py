@@ -1,25 +1,30 @@
 """Which seeds of a stress range make contact: one controller on one scenario, seed by seed.
 
-    python -m benchmarks.stress_seeds SCENARIO gpi|cec [FIRST LAST] [--out F.jsonl]
+    python -m benchmarks.stress_seeds SCENARIO gpi|cec [FIRST LAST] [--set K=V ...] [--out F.jsonl]
 
 Runs the package defaults (GPI: the cached 21x21x40 policy served by ``LookupController``; CEC:
 ``CECSettings()``) on seeds ``FIRST..LAST-1`` (default 10000..10999, the stress seeds of
 ``bench_suite --only stress``) and prints one JSON line: the seeds with a collision or outside step
 (seed, collision steps, outside steps, smallest clearance), the smallest clearance over all, its
-0.1 % quantile over the seeds, and the seconds taken. ``--out`` appends the line to a file. The
+0.1 % quantile over the seeds, and the seconds taken. ``--set K=V`` changes one setting of the
+controller (a ``LookupController`` keyword or a ``CECSettings`` field, V a Python literal; the
+line records them under ``settings``). ``--out`` appends the line to a file. The
 failing seeds are the ones to trace (``gpijax simulate --seeds`` cannot pick a single seed).
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import time
 
 import numpy as np
 
 
-def stress_seeds(name: str, controller: str, first: int, last: int) -> dict:
+def stress_seeds(
+    name: str, controller: str, first: int, last: int, settings: dict | None = None
+) -> dict:
     from gpijax.scenario import load_scenario
     from gpijax.simulation import simulate
 
@@ -30,11 +35,11 @@ def stress_seeds(name: str, controller: str, first: int, last: int) -> dict:
         from gpijax.settings import SolverSettings
 
         tab, _ = solve_cached(s, SolverSettings())
-        ctrl = LookupController(tab)
+        ctrl = LookupController(tab, **(settings or {}))
     else:
         from cec import CECController, CECSettings
 
-        ctrl = CECController(s, CECSettings())
+        ctrl = CECController(s, CECSettings(**(settings or {})))
     t0 = time.perf_counter()
     bad, mins = [], []
     for seed in range(first, last):
@@ -52,6 +57,7 @@ def stress_seeds(name: str, controller: str, first: int, last: int) -> dict:
         "min_clearance": float(min(mins)),
         "q001_clearance": float(np.quantile(mins, 0.001)),
         "seconds": round(time.perf_counter() - t0),
+        **({"settings": settings} if settings else {}),
     }
 
 
@@ -61,9 +67,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("controller", choices=("gpi", "cec"))
     ap.add_argument("first", type=int, nargs="?", default=10_000)
     ap.add_argument("last", type=int, nargs="?", default=11_000)
+    ap.add_argument("--set", action="append", default=[], metavar="K=V", help="one setting")
     ap.add_argument("--out", help="append the JSON line to this file")
     args = ap.parse_args(argv)
-    line = json.dumps(stress_seeds(args.scenario, args.controller, args.first, args.last))
+    settings = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        settings[key.strip()] = ast.literal_eval(value.strip())
+    line = json.dumps(
+        stress_seeds(args.scenario, args.controller, args.first, args.last, settings or None)
+    )
     print(line, flush=True)
     if args.out:
         with open(args.out, "a") as f:

@@ -13,6 +13,7 @@ value and (``terminal="gpi"``) that slice's fitted coefficients (:mod:`cec.termi
     \min_{U, E, S}\; \sum_{k=0}^{N-1} γ^k \big[ℓ_e(e_k) + u_kᵀ R u_k
         + w_s \sum_j a_j(p_k) \max(0, v_s - v_k)^2\big]
         + γ w_f \sum_j a_j(p_1) \max(0, -t(θ_1)ᵀ n_j(p_1))^2
+        + γ w_p \sum_j P_j(p_0, p_1, θ_1)
         + γ^N V_f(e_N) + ρ \sum (S + S^2)
 
 with the scenario's own state cost (:meth:`gpijax.scenario.Cost.tracking_cost`, the same stage
@@ -101,6 +102,16 @@ the next heading ``θ_1 = ē_{θ,1} + α_1``: with ``t(θ) = (\cos θ, \sin θ)`
 ``n_j(p) = (p - c_j)/‖p - c_j‖`` the outward normal, it penalises the inward component of the
 heading at ``p_1`` inside the band. Unlike the stop cost it has a gradient in ``ω_0`` even when
 the plan stands still, so a robot parked next to a disc turns until it can drive away.
+
+The **pose cost** (``CECSettings.pose_weight = w_p > 0``; off by default) is the risk budget's
+price of turning in place (:mod:`gpijax.safety`) on the next pose: a robot whose heading closes
+on an obstacle must turn in place before it can drive away, ``T`` steps in which the noise
+random-walks it ``√(1 + T)`` stds towards the obstacle, so a step that closes on it should keep
+``z_p σ_p √(1 + T(θ_1))`` (:func:`pose_shortfall`). It is what the GPI lookahead's guard and the
+last-resort check price (the CEC's check prices positions only: a check that prices what the
+plans do not see replaces the same blocked plan step after step); as a soft cost it removes most
+of the CEC's contacts in the stress runs, at 3-5 % of tracking on the scenarios whose
+reference runs into discs (docs: "Choosing the defaults").
 
 **Detours** (``CECSettings.detour``, in the controller): a disc centred on the reference is a
 symmetric obstacle, and the plan that stops in front of it is a stationary point of the NLP (the
@@ -450,6 +461,61 @@ def _facing_cost(pb: _Problem):
     return face
 
 
+def pose_shortfall(
+    d0,
+    d1,
+    inward,
+    z: float,
+    sigma: float,
+    rate: float,
+    fmax=np.maximum,
+    fmin=np.minimum,
+    sqrt=np.sqrt,
+):
+    r"""The pose cost of one obstacle: the squared shortfall, in noise stds, of a closing step.
+
+    .. math::
+
+        P = \frac{\max\big(0,\; \min(m(θ_1), d_0) − d_1\big)^2}{σ_p^2},
+        \qquad m(θ_1) = z_p σ_p \sqrt{1 + \frac{π}{2} \frac{ι}{|ω| Δ}},
+        \qquad ι = \max(0, −t(θ_1)ᵀ n)
+
+    ``d_0``, ``d_1``: the clearance now and at the next position (m); ``ι`` (``inward``): how much
+    the next heading points into the obstacle (``n`` its outward normal at ``p_1``); ``rate``:
+    ``|ω| Δ``, the slower turn per step. ``(π/2) ι`` bounds the excess angle beyond the tangent
+    (``asin ι ≤ (π/2) ι``), so ``m`` is at least the clearance at which the steps of turning in
+    place that the heading needs keep the budget (:func:`gpijax.safety.escape_clearance`: ``c_esc
+    ≥ z_p``). Capped at ``d_0``: standing still costs nothing, only a step that closes on the
+    obstacle into a pose it would have to turn away from. ``fmax``, ``fmin``, ``sqrt``: NumPy's
+    or CasADi's.
+    """
+    need = z * sigma * sqrt(1.0 + (np.pi / 2) * fmax(0.0, inward) / rate)
+    return fmax(0.0, fmin(need, d0) - d1) ** 2 / sigma**2
+
+
+def _pose_cost(pb: _Problem):
+    """``Σ_j P_j`` (:func:`pose_shortfall`) over the discs, boxes and polygons at ``(p_1, θ_1)``,
+    before its weight."""
+    rb = pb.scenario.robot
+    rate = max(min(-float(rb.w_min), float(rb.w_max)) * float(rb.dt), 1e-6)
+    z = safety.z_score(pb.settings.contact_probability)
+    sp = max(pb.sigma_p, 1e-3)
+    th = pb.e[1][2] + pb.A[1]  # θ_1
+    tx, ty = ca.cos(th), ca.sin(th)
+    p0, p1, cost = pb.P[0], pb.P[1], 0
+    ops = dict(fmax=ca.fmax, fmin=ca.fmin, sqrt=ca.sqrt)
+    for cx, cy, rad in pb.obstacles:
+        d1 = ca.sqrt((p1[0] - cx) ** 2 + (p1[1] - cy) ** 2 + 1e-12)
+        d0 = ca.sqrt((p0[0] - cx) ** 2 + (p0[1] - cy) ** 2 + 1e-12) - rad
+        nx, ny = (p1[0] - cx) / d1, (p1[1] - cy) / d1
+        cost += pose_shortfall(d0, d1 - rad, -(tx * nx + ty * ny), z, sp, rate, **ops)
+    delta = pb.settings.shape_smoothing
+    for (nrm, off), s0, s1 in zip(pb.planes, pb.S_shape[0], pb.S_shape[1], strict=True):
+        nx, ny = polygon_normal(p1, nrm, off, delta)
+        cost += pose_shortfall(s0, s1, -(tx * nx + ty * ny), z, sp, rate, **ops)
+    return cost
+
+
 def _terminal_cost(pb: _Problem, value_fn: ca.Function | None):
     """``γ^N V_f(e_N)`` of ``settings.terminal`` (``None`` for ``none``)."""
     st, eN, gamma_N = pb.settings, pb.e[-1], pb.scenario.cost.gamma**pb.N
@@ -466,13 +532,15 @@ def _terminal_cost(pb: _Problem, value_fn: ca.Function | None):
 
 
 def _objective(pb: _Problem, value_fn: ca.Function | None):
-    """The NLP's cost (module docstring): discounted stages, facing, terminal, slack penalty."""
+    """The NLP's cost (module docstring): discounted stages, facing, pose, terminal, slacks."""
     st, gamma = pb.settings, pb.scenario.cost.gamma
     cost = 0
     for k in range(pb.N):
         cost += gamma**k * _stage_cost(pb, k)
     if st.face_weight > 0 and pb.N > 1:
         cost += gamma * st.face_weight * _facing_cost(pb)
+    if st.pose_weight > 0 and pb.N > 1:
+        cost += gamma * st.pose_weight * _pose_cost(pb)
     terminal = _terminal_cost(pb, value_fn)
     if terminal is not None:
         cost += terminal

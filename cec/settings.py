@@ -70,6 +70,11 @@ class CECSettings:
             an obstacle (within ``m_N + σ_p`` of a disc's edge, or of a box's or polygon's by its
             smooth margin); 0 switches it off.
         stop_speed: ``v_s`` (m/s) of the stop cost.
+        pose_weight: weight ``w_p`` of the pose cost (:func:`cec.nlp.pose_shortfall`): a step
+            that closes on an obstacle must keep ``z_p σ_p √(1 + T)``, the risk budget priced for
+            the ``T`` steps of turning in place its next heading needs before the robot can drive
+            away (the price GPI's guard and check charge); 0 (the default) switches it off: at
+            10 it costs 3-5 % of tracking where the reference runs into discs (docs/defaults.md).
         face_weight: weight ``w_f`` of the facing cost on a next heading ``θ_1`` that points into
             an obstacle near the robot, so it stays able to drive away (``v ≥ 0``); 0 switches it
             off.
@@ -161,6 +166,12 @@ class CECSettings:
     )
     stop_speed: float = number(
         0.1, "CEC: speed v_s (m/s) below which the stop cost applies", lo=0.0, lo_open=True
+    )
+    pose_weight: float = number(
+        0.0,
+        "CEC: weight w_p of the cost of a step that closes on an obstacle into a pose it must "
+        "turn away from in place (0: off)",
+        lo=0.0,
     )
     face_weight: float = number(
         100.0, "CEC: weight w_f of the cost of heading into a near obstacle (0: off)", lo=0.0

@@ -295,6 +295,7 @@ def test_failed_solve_does_not_replay_a_plan_into_a_disc(scenario):
         {"stop_weight": -1.0},
         {"stop_speed": 0.0},
         {"face_weight": -1.0},
+        {"pose_weight": -1.0},
         {"slack_weight": 0.0},
         {"norm_weight": -1.0},
         {"norm_eps": 0.0},
@@ -428,6 +429,7 @@ def test_detour_guess_goes_round_the_disc_on_the_chosen_side():
         "tightening",
         "stop_weight",
         "face_weight",
+        "pose_weight",
         "stop_speed",
         "slack_weight",
         "terminal_weight",
@@ -591,3 +593,70 @@ def test_crossed_discs_by_hand_on_every_slice(scenario):
         assert ctrl.crossed_discs(k) == want
         seen.add(tuple(want))
     assert () in seen and len(seen) > 1  # both crossing and clear slices were checked
+
+
+def test_pose_shortfall_by_hand():
+    """P = max(0, min(m(θ_1), d_0) − d_1)² / σ², m = z σ sqrt(1 + (π/2) ι / (|ω| Δ)): by hand for
+    the default robot (z = 4.753424, σ = 0.04 m, |ω| Δ = 0.5 rad)."""
+    from cec.nlp import pose_shortfall
+
+    z, s, rate = 4.753424, 0.04, 0.5
+    head_on = z * s * np.sqrt(1 + np.pi)  # ι = 1: 0.386946 m
+    assert head_on == pytest.approx(0.386946, abs=1e-6)
+    # closing head-on from 1 m to 0.3 m: short of the turn-priced margin by 0.086946 m
+    assert pose_shortfall(1.0, 0.3, 1.0, z, s, rate) == pytest.approx(
+        (head_on - 0.3) ** 2 / s**2, rel=1e-12
+    )
+    # standing still (d_1 = d_0) costs nothing, facing it or not
+    for d in (0.05, 0.3, 1.0):
+        assert pose_shortfall(d, d, 1.0, z, s, rate) == 0.0
+    # heading away (ι ≤ 0): only the one-step margin z σ counts
+    assert pose_shortfall(1.0, 0.15, -0.5, z, s, rate) == pytest.approx((z * s - 0.15) ** 2 / s**2)
+    assert pose_shortfall(1.0, 0.25, 0.0, z, s, rate) == 0.0
+    # capped at the present clearance: closing from 0.25 m to 0.2 m head-on costs 0.05 m, not more
+    assert pose_shortfall(0.25, 0.2, 1.0, z, s, rate) == pytest.approx(0.05**2 / s**2)
+    # sized from the noise: twice the noise std, twice the margin (same shortfall in stds)
+    assert pose_shortfall(2.0, 0.6, 1.0, z, 2 * s, rate) == pytest.approx(
+        pose_shortfall(1.0, 0.3, 1.0, z, s, rate)
+    )
+
+
+def test_pose_cost_in_the_nlp_objective(scenario):
+    """The NLP's objective with ``pose_weight = w`` exceeds the one without by γ w Σ_j P_j at the
+    predicted next pose (:func:`cec.nlp.pose_shortfall`, NumPy), and by nothing away from discs."""
+    from cec.nlp import pose_shortfall
+    from gpijax.safety import z_score
+
+    quiet = dict(horizon=2, stop_weight=0.0, face_weight=0.0, codegen=False)
+    with_pose = CECController(scenario, CECSettings(pose_weight=7.0, **quiet))
+    without = CECController(scenario, CECSettings(**quiet))
+    rb, gamma = scenario.robot, scenario.cost.gamma
+    z, s, rate = z_score(1e-6), rb.position_noise_std, rb.w_max * rb.dt
+    cx, cy, r = scenario.world.obstacles[1]
+    k = 3
+    r0, r1 = (with_pose.ref[(k + i) % with_pose.T] for i in range(2))
+    cases = [
+        ((cx - r - 0.6, cy), (cx - r - 0.25, cy), 0.0),  # closing head-on to 0.25 m
+        ((cx - r - 0.6, cy), (cx - r - 0.25, cy), np.pi / 2),  # the same position, tangent
+        ((cx - r - 0.6, cy), (cx - r - 0.6, cy), 0.0),  # standing still, facing it
+        ((cx - 2.5, cy + 2.5), (cx - 2.4, cy + 2.5), 0.0),  # far from everything
+    ]
+    wants = []
+    for p0, p1, th1 in cases:
+        e0 = np.array([p0[0] - r0[0], p0[1] - r0[1], 0.0])
+        e1 = np.array([p1[0] - r1[0], p1[1] - r1[1], th1 - r1[2]])
+        x = with_pose.layout.pack(np.tile([0.5, 0.1], (2, 1)), np.stack([e1, e1]), None, e0)
+        f = [
+            float(c.solver.get_function("nlp_f")(x=x, p=c.parameters(k, e0))["f"])
+            for c in (with_pose, without)
+        ]
+        want = 0.0
+        for ox, oy, orad in scenario.world.obstacles:
+            d1 = np.hypot(p1[0] - ox, p1[1] - oy)
+            inward = -(np.cos(th1) * (p1[0] - ox) + np.sin(th1) * (p1[1] - oy)) / d1
+            d0 = np.hypot(p0[0] - ox, p0[1] - oy) - orad
+            want += pose_shortfall(d0, d1 - orad, inward, z, s, rate)
+        assert f[0] - f[1] == pytest.approx(gamma * 7.0 * want, rel=1e-6, abs=1e-9)
+        wants.append(want)
+    # only the closing step into the head-on pose is short of its margin (0.387 m > 0.25 m)
+    assert wants[0] > 1.0 and wants[1:] == [0.0, 0.0, 0.0]
