@@ -110,7 +110,7 @@ random-walks it ``√(1 + T)`` stds towards the obstacle, so a step that closes 
 ``z_p σ_p √(1 + T(θ_1))`` (:func:`pose_shortfall`). It is what the GPI lookahead's guard and the
 last-resort check price (the CEC's check prices positions only: a check that prices what the
 plans do not see replaces the same blocked plan step after step); as a soft cost it removes most
-of the CEC's contacts in the stress runs, at 3-5 % of tracking on the scenarios whose
+of the CEC's contacts in the stress runs, at 2-6 % of tracking on the scenarios whose
 reference runs into discs (docs: "Choosing the defaults").
 
 **Detours** (``CECSettings.detour``, in the controller): a disc centred on the reference is a

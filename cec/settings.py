@@ -74,7 +74,7 @@ class CECSettings:
             that closes on an obstacle must keep ``z_p σ_p √(1 + T)``, the risk budget priced for
             the ``T`` steps of turning in place its next heading needs before the robot can drive
             away (the price GPI's guard and check charge); 0 (the default) switches it off: at
-            10 it costs 3-5 % of tracking where the reference runs into discs (docs/defaults.md).
+            10 it costs 2-6 % of tracking where the reference runs into discs (docs/defaults.md).
         face_weight: weight ``w_f`` of the facing cost on a next heading ``θ_1`` that points into
             an obstacle near the robot, so it stays able to drive away (``v ≥ 0``); 0 switches it
             off.
