@@ -129,6 +129,8 @@ SUITE_RESULTS = (
     "suite_choose_gpi_rollout",
     "suite_choose_gpi_heading",
     "suite_choose_cec",
+    "suite_choose_cec_pose",
+    "suite_report_variants_pose10",
     "suite_stress",
 )
 
@@ -204,6 +206,11 @@ def _suite_choose_sections() -> list[Section]:
             " value linearly in e_θ; `heading cubic` became the default.",
         ),
         "cec": ("Choosing the CEC defaults on the suite", ""),
+        "cec_pose": (
+            "The CEC's pose cost on the choosing seeds",
+            " The pose cost (`CECSettings.pose_weight`, the price of turning in place on the next"
+            " pose) at three weights against the default (2026-12-20); it stayed off.",
+        ),
     }
     out = []
     for which, (title, note) in titles.items():
@@ -222,6 +229,26 @@ def _suite_choose_sections() -> list[Section]:
         )
         out.append((title + _tag(quick), body))
     return out
+
+
+def _suite_variants_section() -> list[Section]:
+    """Alternatives that are not the default, on the reporting seeds beside the defaults."""
+    from benchmarks.bench_suite import COLUMNS
+
+    doc, quick = _load("suite_report_variants_pose10")
+    if not doc:
+        return []
+    seeds = doc["seeds"]
+    body = (
+        f"Seeds {seeds[0]}..{seeds[-1]} of every suite scenario, the CEC with the pose cost at"
+        ' weight 10 (`GPIJAX_SUITE_VARIANTS="pose cost 10" python -m benchmarks.bench_suite'
+        " --only report_variants --tag pose10`, 2026-12-20): the CEC held to the price of turning"
+        " that GPI's guard charges, beside the defaults' rows of the suite table.\n\n"
+        + table(doc["summary"], list(doc["summary"][0]))
+        + "\n\nPer scenario:\n\n"
+        + table(doc["rows"], COLUMNS + ["stopped_in_margin", "safety_overrides", "step_ms_median"])
+    )
+    return [("The CEC at GPI's safety standard (reporting seeds)" + _tag(quick), body)]
 
 
 def _stress_section() -> list[Section]:
@@ -247,6 +274,7 @@ def _stress_section() -> list[Section]:
 STRESS_SEED_COLUMNS = [
     "scenario",
     "controller",
+    "settings",
     "seeds",
     "collision_steps",
     "outside_steps",
@@ -265,11 +293,14 @@ def _stress_seeds_section() -> list[Section]:
     for r in rows:
         r["seeds"] = f"{r['seeds'][0]}..{r['seeds'][1]}"
         r["contact_seeds"] = " ".join(str(c[0]) for c in r["contact_seeds"]) or "none"
+        r["settings"] = (
+            ", ".join(f"{k}={v}" for k, v in r.get("settings", {}).items()) or "defaults"
+        )
     notes = sorted({r["note"] for r in rows if r.get("note")})
     body = (
         "`python -m benchmarks.stress_seeds SCENARIO gpi|cec --out benchmarks/results/"
-        "stress_seeds.jsonl`: the package defaults on the stress seeds, with the seeds that make"
-        " contact."
+        "stress_seeds.jsonl`: the package defaults (or the settings named, `--set K=V`) on the stress"
+        " seeds, with the seeds that make contact."
         + (f" Notes: {'; '.join(notes)}." if notes else "")
         + "\n\n"
         + table(rows, STRESS_SEED_COLUMNS)
@@ -283,6 +314,7 @@ def _suite_sections() -> list[Section]:
         _suite_report_section()
         + _bound_section()
         + _suite_choose_sections()
+        + _suite_variants_section()
         + _stress_section()
         + _stress_seeds_section()
     )
