@@ -233,9 +233,14 @@ def _choose(section: str, quick: bool, gpi: dict, cec: dict) -> dict:
     return {"seeds": list(_seeds(section, quick)), "rows": rows, "summary": summary}
 
 
+def _variant_names() -> list[str]:
+    """The labels named in ``$GPIJAX_SUITE_VARIANTS`` (separated by ";"), empty if unset."""
+    return [n.strip() for n in os.environ.get("GPIJAX_SUITE_VARIANTS", "").split(";") if n.strip()]
+
+
 def _selected(variants: dict) -> dict:
-    """``variants``, or those named in ``$GPIJAX_SUITE_VARIANTS`` (labels separated by ";")."""
-    names = [n.strip() for n in os.environ.get("GPIJAX_SUITE_VARIANTS", "").split(";") if n.strip()]
+    """``variants``, or those named in ``$GPIJAX_SUITE_VARIANTS`` (:func:`_variant_names`)."""
+    names = _variant_names()
     if not names:
         return variants
     unknown = [n for n in names if n not in variants]
@@ -256,7 +261,7 @@ def bench_report_variants(quick: bool) -> dict:
     """Controller variants named in ``$GPIJAX_SUITE_VARIANTS`` on the reporting seeds (100..199):
     an alternative that was not made the default, reported beside it (e.g. the CEC with the pose
     cost, at the GPI's safety standard). Nothing is chosen on these seeds."""
-    names = [n.strip() for n in os.environ.get("GPIJAX_SUITE_VARIANTS", "").split(";") if n.strip()]
+    names = _variant_names()
     if not names:
         raise SystemExit("report_variants: name the variants in $GPIJAX_SUITE_VARIANTS")
     gpi = {n: GPI_VARIANTS[n] for n in names if n in GPI_VARIANTS}

@@ -61,6 +61,20 @@ def stress_seeds(
     }
 
 
+def _setting_names(controller: str) -> set[str]:
+    """What ``--set`` may change: ``LookupController``'s keywords or ``CECSettings``' fields."""
+    import dataclasses
+    import inspect
+
+    if controller == "gpi":
+        from gpijax.lookup import LookupController
+
+        return set(inspect.signature(LookupController).parameters) - {"table"}
+    from cec import CECSettings
+
+    return {f.name for f in dataclasses.fields(CECSettings)}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenario")
@@ -70,10 +84,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="K=V", help="one setting")
     ap.add_argument("--out", help="append the JSON line to this file")
     args = ap.parse_args(argv)
+    if args.last <= args.first:
+        ap.error(
+            f"LAST ({args.last}) must be above FIRST ({args.first}): seeds FIRST..LAST-1 are run"
+        )
     settings = {}
     for item in args.set:
-        key, _, value = item.partition("=")
-        settings[key.strip()] = ast.literal_eval(value.strip())
+        key, eq, value = (x.strip() for x in item.partition("="))
+        if not (eq and key):
+            ap.error(f"--set {item!r}: expected KEY=VALUE")
+        try:
+            settings[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            ap.error(f"--set {item!r}: the value must be a Python literal (e.g. pose_weight=10.0)")
+    known = _setting_names(args.controller)
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        ap.error(f"--set: {', '.join(unknown)} is not a {args.controller} setting")
     line = json.dumps(
         stress_seeds(args.scenario, args.controller, args.first, args.last, settings or None)
     )
