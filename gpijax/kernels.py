@@ -22,7 +22,10 @@ band over the union of the ω stencils, shared by every θ node (``θ̄' = θ + 
 
 Layout: ``V`` and policies are ``(T, NTH, NX, NY)`` inside the solver (θ outermost in a slice,
 so the θ band reads whole x-y planes), ω innermost and padded to a multiple of 8 lanes with
-``+inf`` control cost (pads never win). The improvement maps over ``(t, θ)`` pairs; its body
+``+inf`` control cost (pads never win). The improvement maps over ``(t, θ)`` pairs, the map
+handing each pair its indices and its slices of the rows (no index arithmetic is left inside the
+fused loops, and each tap's weights are one contiguous vector: a per-tap column of an
+``(n + 1, D)`` row table became a small fusion of its own, one per axis and v); its body
 loops over v (unrolled, in blocks), keeps a running minimum over v per ω lane, and picks the
 first minimising control ``u = iv · NW + iw``; the previous action is kept where its value is
 within ``max(TIE_RTOL · |min|, tie_abs)`` of the minimum (the solver passes ``TIE_RTOL · ‖V‖∞``:
@@ -32,7 +35,7 @@ Example (the arrays of a 5x5x8 grid with 3x3 controls; T = 100 slices)::
 
     >>> from gpijax import Scenario, SolverSettings, build_mdp
     >>> data, shape = kernel_data(build_mdp(Scenario(), SolverSettings(res=(5, 5, 8), controls=(3, 3))))
-    >>> data.x.band.shape  # (T, NTH, NV, n + 1 positions, band taps)
+    >>> data.x.band.shape  # (T, NTH, NV, band taps, n + 1 positions)
     (100, 8, 3, 6, 6)
     >>> shape.nwp, data.th_band.shape  # ω padded to 8 lanes; θ band of 7 offsets
     (8, (100, 8, 7))
@@ -58,7 +61,8 @@ class BandRows(NamedTuple):
     """Shift-structured rows of one bounded axis for every (t, θ, v)."""
 
     shift: np.ndarray  # (T, NTH, NV) int32: o = ceil(δ / h)
-    band: np.ndarray  # (T, NTH, NV, n + 1, D) float32: rows of positions p = 0..n as a band
+    band: np.ndarray  # (T, NTH, NV, D, n + 1) float32: rows of positions p = 0..n as a band
+    # (taps-major: each tap's weights are one contiguous vector, read inside the band's loop)
     rows: np.ndarray  # (T, NTH, NV, n, 1 + K) float32: each node's first index, then K weights
 
 
@@ -112,7 +116,7 @@ def _bounded_rows(disp: np.ndarray, ax: AxisSpec) -> tuple[BandRows, int, int]:
     reach = int(np.max(np.abs(o))) + 1
     rows = BandRows(
         shift=o.astype(np.int32),
-        band=band.astype(np.float32),
+        band=np.ascontiguousarray(np.swapaxes(band, -1, -2), np.float32),
         rows=np.concatenate([idx[..., :1], w], axis=-1).astype(np.float32),
     )
     return rows, dmin, reach
@@ -231,7 +235,7 @@ def _axis_step(a, band, shift, axis: int, n: int, dmin: int, reach: int):
     import jax.numpy as jnp
     from jax import lax
 
-    D = band.shape[-1]
+    D = band.shape[-2]
     lo = max(0, -dmin)
     hi = max(0, D + dmin)  # so that the slices cover p + d + dmin for p = 0..n, d < D
     pads = [(0, 0)] * a.ndim
@@ -242,7 +246,7 @@ def _axis_step(a, band, shift, axis: int, n: int, dmin: int, reach: int):
     F = 0.0
     for d in range(D):
         start = d + dmin + lo
-        F = F + band[:, d].reshape(wshape) * lax.slice_in_dim(ap, start, start + n + 1, axis=axis)
+        F = F + band[d].reshape(wshape) * lax.slice_in_dim(ap, start, start + n + 1, axis=axis)
     reps = [1] * a.ndim
     reps[axis] = reach
     first = lax.slice_in_dim(F, 0, 1, axis=axis)
@@ -253,15 +257,17 @@ def _axis_step(a, band, shift, axis: int, n: int, dmin: int, reach: int):
     return lax.dynamic_slice(Fp, starts, list(a.shape))
 
 
-def _improve_pair(k, V3, old, data: KernelData, shape: KernelShape, tie_abs):
-    """Greedy backup of one (t, θ) pair of the block: ``(min, argmin)`` over every control."""
+def _improve_pair(pair, V3, data: KernelData, shape: KernelShape, tie_abs):
+    """Greedy backup of one (t, θ) pair of the block: ``(min, argmin)`` over every control.
+
+    ``pair`` holds the pair's indices and its slices of the rows and the old policy (handed in
+    by the map, so that no index arithmetic is left inside the fused loops)."""
     import jax.numpy as jnp
     from jax import lax
 
     s = shape
-    t, th = k // s.nth, k % s.nth
+    t, th, xband, xshift, yband, yshift, old_k = pair
     a = _theta_planes(V3[t], data.th_base[t], th, data.th_band[t])  # (NX, NY, NWP)
-    old_k = old[t, th]  # (NX, NY)
     old_v, old_w = old_k // s.nw, old_k % s.nw
     lanes = jnp.arange(s.nwp)
 
@@ -269,12 +275,8 @@ def _improve_pair(k, V3, old, data: KernelData, shape: KernelShape, tie_abs):
         val, arg, q_old = carry
         for j in range(n_v):
             v = v0 + j
-            b = _axis_step(
-                a, data.y.band[t, th, v], data.y.shift[t, th, v], 1, s.ny, s.y_dmin, s.y_reach
-            )
-            c = _axis_step(
-                b, data.x.band[t, th, v], data.x.shift[t, th, v], 0, s.nx, s.x_dmin, s.x_reach
-            )
+            b = _axis_step(a, yband[v], yshift[v], 1, s.ny, s.y_dmin, s.y_reach)
+            c = _axis_step(b, xband[v], xshift[v], 0, s.nx, s.x_dmin, s.x_reach)
             q = s.gamma * c + data.lu[v]
             better = q < val
             val = jnp.where(better, q, val)
@@ -324,9 +326,21 @@ def improve_block(data: KernelData, Vnext, old, shape: KernelShape, tie_abs=TIE_
 
     Tb = Vnext.shape[0]
     V3 = _tiled(Vnext)
-    m, best = lax.map(
-        lambda k: _improve_pair(k, V3, old, data, shape, tie_abs), jnp.arange(Tb * shape.nth)
+
+    def pairs(x):  # (Tb, NTH, ...) -> (Tb * NTH, ...)
+        return x.reshape((Tb * shape.nth,) + x.shape[2:])
+
+    k = jnp.arange(Tb * shape.nth)
+    xs = (
+        k // shape.nth,
+        k % shape.nth,
+        pairs(data.x.band),
+        pairs(data.x.shift),
+        pairs(data.y.band),
+        pairs(data.y.shift),
+        pairs(old),
     )
+    m, best = lax.map(lambda p: _improve_pair(p, V3, data, shape, tie_abs), xs)
     grid = (Tb, shape.nth, shape.nx, shape.ny)
     return m.reshape(grid) + data.ls, best.reshape(grid)
 
