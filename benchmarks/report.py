@@ -421,7 +421,21 @@ def _floor_body(doc: dict) -> str:
         " extrapolated from 2 slices; `arithmetic_at_peak`: the sweep's "
         f"{r.get('multiply_adds', 0) / 1e9:.2f} G multiply-adds at {r.get('peak', '?')}"
         " peak. mdpax (the general JAX MDP library) is not run here: in an earlier"
-        " measurement on the same MDP it took 142 s a sweep at 21x21x40."
+        " measurement on the same MDP it took 142 s a sweep at 21x21x40." + _floor_target(r)
+    )
+
+
+def _floor_target(r: dict) -> str:
+    """The sweep target of the solver-speed issue, against this run's figures."""
+    ratio, arith = r.get("jax_over_numba_f32"), r.get("jax_over_arithmetic")
+    if ratio is None or arith is None:
+        return ""
+    verdict = "met" if ratio <= 1.0 else f"missed: JAX takes {ratio:.2f}x the Numba loop's time"
+    return (
+        f"\n\nTarget: the JAX sweep in at most 1.0x `numba_f32`'s time in one run ({verdict});"
+        f" goal: 10x the arithmetic at peak (here {arith:.1f}x). What was tried on the kernel"
+        " and where its time goes by `jax.profiler`: the documentation's Benchmarks page,"
+        ' "Solver speed".'
     )
 
 
