@@ -8,7 +8,8 @@ Runs the package defaults (GPI: the cached 21x21x40 policy served by ``LookupCon
 (seed, collision steps, outside steps, smallest clearance), the smallest clearance over all, its
 0.1 % quantile over the seeds, and the seconds taken. ``--set K=V`` changes one setting of the
 controller (a ``LookupController`` keyword or a ``CECSettings`` field, V a Python literal; the
-line records them under ``settings``). ``--out`` appends the line to a file. The
+line records them under ``settings``). ``--out`` appends the line to a file. Progress (seeds done, seeds with contact, the smallest
+clearance so far, seconds) goes to stderr every tenth of the range. The
 failing seeds are the ones to trace (``gpijax simulate --seeds`` cannot pick a single seed).
 """
 
@@ -17,13 +18,19 @@ from __future__ import annotations
 import argparse
 import ast
 import json
+import sys
 import time
 
 import numpy as np
 
 
 def stress_seeds(
-    name: str, controller: str, first: int, last: int, settings: dict | None = None
+    name: str,
+    controller: str,
+    first: int,
+    last: int,
+    settings: dict | None = None,
+    progress: bool = False,
 ) -> dict:
     from gpijax.scenario import load_scenario
     from gpijax.simulation import simulate
@@ -42,11 +49,20 @@ def stress_seeds(
         ctrl = CECController(s, CECSettings(**(settings or {})))
     t0 = time.perf_counter()
     bad, mins = [], []
+    every = max(1, (last - first) // 10)
     for seed in range(first, last):
         sc = simulate(s, ctrl, seed=seed).scores
         mins.append(sc["min_clearance"])
         if sc["collision_steps"] or sc["outside_steps"]:
             bad.append([seed, sc["collision_steps"], sc["outside_steps"], sc["min_clearance"]])
+        done = seed - first + 1
+        if progress and (done % every == 0 or seed == last - 1):
+            print(
+                f"stress {name} {controller}: {done}/{last - first} seeds, {len(bad)} with"
+                f" contact, smallest clearance {min(mins):.4f} m, {time.perf_counter() - t0:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
     return {
         "scenario": name,
         "controller": controller,
@@ -102,7 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"--set: {', '.join(unknown)} is not a {args.controller} setting")
     line = json.dumps(
-        stress_seeds(args.scenario, args.controller, args.first, args.last, settings or None)
+        stress_seeds(
+            args.scenario, args.controller, args.first, args.last, settings or None, progress=True
+        )
     )
     print(line, flush=True)
     if args.out:
