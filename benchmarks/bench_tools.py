@@ -17,7 +17,7 @@ import tracemalloc
 
 import numpy as np
 
-from benchmarks.common import section_main, table, timeit
+from benchmarks.common import section_main, table, timeit, timeit_pair
 
 SECTIONS = ("floor", "mdptools", "latency")
 #: The columns of the floor table (here and in RESULTS.md).
@@ -77,9 +77,11 @@ def bench_floor(quick: bool) -> dict:
     reps = 3 if quick else 5
     improve, _, inner, n_dev = jax_sweeps(mdp)
     Vj, none = inner(V), inner(np.full(g.shape, -1, np.int32))
-    t_jax = timeit(lambda: jax.block_until_ready(improve(Vj, none)), repeat=reps)
     fast = prepare(mdp)
-    t_fast = timeit(lambda: sweep(fast, V), repeat=reps)
+    # alternately, so that the ratio compares the two loops under the same load
+    t_jax, t_fast, paired = timeit_pair(
+        lambda: jax.block_until_ready(improve(Vj, none)), lambda: sweep(fast, V), repeat=2 * reps
+    )
     pre = rows(mdp)
     t_numba = timeit(lambda: numba_sweep(mdp, V, pre), repeat=3)
     n_np = 2
@@ -107,7 +109,8 @@ def bench_floor(quick: bool) -> dict:
         "numba_f32_spread_s": [t_fast["min_s"], t_fast["max_s"]],
         "jax_Gpairs_s": pairs / t["jax"] / 1e9,
         "numba_f32_Gpairs_s": pairs / t["numba_f32"] / 1e9,
-        "jax_over_numba_f32": t["jax"] / t["numba_f32"],
+        "jax_over_numba_f32": paired,
+        "jax_over_numba_f32_of_medians": t["jax"] / t["numba_f32"],
         "jax_over_arithmetic": t["jax"] / t["arithmetic_at_peak"],
         "numba_f32_over_arithmetic": t["numba_f32"] / t["arithmetic_at_peak"],
         "numpy_over_jax": t["numpy"] / t["jax"],

@@ -64,6 +64,31 @@ def timeit(fn, repeat: int = 5, warmup: int = 1) -> dict:
     return {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts), "runs": repeat}
 
 
+def timeit_pair(fa, fb, repeat: int = 9, warmup: int = 1) -> tuple[dict, dict, float]:
+    """Two functions timed alternately (a, b, a, b, ...): each one's :func:`timeit` record and the
+    median of the ``repeat`` ratios a / b of adjacent calls, so that a change of the machine's
+    load between the two sets of timings does not enter the ratio."""
+    for _ in range(warmup):
+        fa()
+        fb()
+    ta, tb = [], []
+    for _ in range(repeat):
+        for f, ts in ((fa, ta), (fb, tb)):
+            t0 = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t0)
+
+    def rec(ts):
+        return {
+            "median_s": statistics.median(ts),
+            "min_s": min(ts),
+            "max_s": max(ts),
+            "runs": repeat,
+        }
+
+    return rec(ta), rec(tb), statistics.median(a / b for a, b in zip(ta, tb, strict=True))
+
+
 def run_child(args: list[str], env: dict | None = None, timeout: float = 1800) -> dict:
     """Run a command: wall time, exit code, peak RSS of *that* child (``os.wait4``), output tails."""
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:

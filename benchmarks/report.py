@@ -416,7 +416,11 @@ def _floor_body(doc: dict) -> str:
     r = doc["floor"]
     return (
         table([r], FLOOR_COLUMNS)
-        + "\n\n`numba_f32`: the fastest float32 loop we wrote (`benchmarks/numba_fast.py`);"
+        + "\n\n`jax_over_numba_f32`: the median over 10 alternating pairs of sweeps (JAX, Numba,"
+        " JAX, ...) of the ratio within each pair, so that a change of the machine's load between"
+        " the two sets does not enter it (`jax_over_numba_f32_of_medians` in the JSON: the"
+        " ratio of the two medians)."
+        " `numba_f32`: the fastest float32 loop we wrote (`benchmarks/numba_fast.py`);"
         " `numba_f64`: a straightforward float64 loop; `numpy`: the vectorized NumPy sweep"
         " extrapolated from 2 slices; `arithmetic_at_peak`: the sweep's "
         f"{r.get('multiply_adds', 0) / 1e9:.2f} G multiply-adds at {r.get('peak', '?')}"
@@ -433,7 +437,8 @@ def _floor_target(r: dict) -> str:
     verdict = "met" if ratio <= 1.0 else f"missed: JAX takes {ratio:.2f}x the Numba loop's time"
     return (
         f"\n\nTarget: the JAX sweep in at most 1.0x `numba_f32`'s time in one run ({verdict});"
-        f" goal: 10x the arithmetic at peak (here {arith:.1f}x). What was tried on the kernel"
+        f" goal: at most 10x the arithmetic at peak ({arith:.1f}x here:"
+        f" {'met' if arith <= 10.0 else 'missed'}). What was tried on the kernel"
         " and where its time goes by `jax.profiler`: the documentation's Benchmarks page,"
         ' "Solver speed".'
     )

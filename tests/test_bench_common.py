@@ -1,0 +1,28 @@
+"""The benchmarks' paired timer, on a fake clock: the calls alternate, the ratio is per pair."""
+
+import benchmarks.common as common
+
+
+def test_timeit_pair_alternates_and_pairs_ratios(monkeypatch):
+    clock = [0.0]
+    calls = []
+    monkeypatch.setattr(common.time, "perf_counter", lambda: clock[0])
+
+    def step(name, cost):
+        def f():
+            calls.append(name)
+            # the machine slows down over time: both functions' costs grow alike
+            clock[0] += cost * (1 + 0.5 * len(calls))
+
+        return f
+
+    a, b, ratio = common.timeit_pair(step("a", 2.0), step("b", 1.0), repeat=4, warmup=1)
+    assert calls == ["a", "b"] * 5
+    assert a["runs"] == b["runs"] == 4
+    # pair i: a at call 2i + 3, b at call 2i + 4 (1-based, after the warm-up pair)
+    ta = [2.0 * (1 + 0.5 * (2 * i + 3)) for i in range(4)]
+    tb = [1.0 * (1 + 0.5 * (2 * i + 4)) for i in range(4)]
+    assert a["min_s"] == min(ta) and b["max_s"] == max(tb)
+    expected = sorted(x / y for x, y in zip(ta, tb, strict=True))
+    assert abs(ratio - (expected[1] + expected[2]) / 2) < 1e-12
+    assert 1.6 < ratio < 2.0  # below the true 2 only by the one-call drift inside a pair
