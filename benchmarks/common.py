@@ -61,7 +61,12 @@ def timeit(fn, repeat: int = 5, warmup: int = 1) -> dict:
         t0 = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
-    return {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts), "runs": repeat}
+    return _summary(ts)
+
+
+def _summary(ts: list[float]) -> dict:
+    """Median, spread and count of a list of timings (the record :func:`timeit` returns)."""
+    return {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts), "runs": len(ts)}
 
 
 def timeit_pair(fa, fb, repeat: int = 9, warmup: int = 1) -> tuple[dict, dict, float]:
@@ -77,16 +82,7 @@ def timeit_pair(fa, fb, repeat: int = 9, warmup: int = 1) -> tuple[dict, dict, f
             t0 = time.perf_counter()
             f()
             ts.append(time.perf_counter() - t0)
-
-    def rec(ts):
-        return {
-            "median_s": statistics.median(ts),
-            "min_s": min(ts),
-            "max_s": max(ts),
-            "runs": repeat,
-        }
-
-    return rec(ta), rec(tb), statistics.median(a / b for a, b in zip(ta, tb, strict=True))
+    return _summary(ta), _summary(tb), statistics.median(a / b for a, b in zip(ta, tb, strict=True))
 
 
 def run_child(args: list[str], env: dict | None = None, timeout: float = 1800) -> dict:

@@ -8,9 +8,10 @@ Runs the package defaults (GPI: the cached 21x21x40 policy served by ``LookupCon
 (seed, collision steps, outside steps, smallest clearance), the smallest clearance over all, its
 0.1 % quantile over the seeds, and the seconds taken. ``--set K=V`` changes one setting of the
 controller (a ``LookupController`` keyword or a ``CECSettings`` field, V a Python literal; the
-line records them under ``settings``). ``--out`` appends the line to a file. Progress (seeds done, seeds with contact, the smallest
-clearance so far, seconds) goes to stderr every tenth of the range. The
-failing seeds are the ones to trace (``gpijax simulate --seeds`` cannot pick a single seed).
+line records them under ``settings``). ``--out`` appends the line to a file. Progress (seeds
+done, seeds with contact, the smallest clearance so far, seconds) goes to stderr every tenth of
+the range. The failing seeds are the ones to trace (``gpijax simulate --seeds`` cannot pick a
+single seed).
 """
 
 from __future__ import annotations
