@@ -57,6 +57,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "no extension": ([], {}, {"extend": False}),
     "no guard": ([], {}, {"guard": False}),
     "guard without look-ahead": ([], {}, {"guard_ahead": 0.0}),
+    "extent 0.9": ([], {"extent": 0.9}, {}),
     "extent 0.8": ([], {"extent": 0.8}, {}),
     "nearest": ([], {}, {"mode": "nearest"}),
 }

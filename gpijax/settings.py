@@ -77,8 +77,9 @@ class SolverSettings:
         controls: control-grid nodes ``(NV, NW)``, uniform over the bounds, ends included.
         extent: half-width E of the position-error grid (metres).
         transition: ``"interp"`` (Gauss-Hermite noise + multilinear weights; mean exact) or
-            ``"gaussian"`` (the seed's: density on a stencil of ±2.5 σ around the nearest node,
-            at least 3 nodes per axis, normalised; :mod:`gpijax.transitions`).
+            ``"gaussian"`` (the seed's: density on a stencil around the nearest node of every node
+            weighing ≥ 1e-3 of the centre's, at least 3 per axis, normalised;
+            :mod:`gpijax.transitions`).
         eval_sweeps: policy-evaluation sweeps m per improvement (0 = value iteration).
         tol: stop when the policy is stable and the sup-norm Bellman residual ``‖T V - V‖∞``,
             relative to ``max(1, ‖T V‖∞)``, is below this (scale-free: values reach

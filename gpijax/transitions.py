@@ -16,12 +16,15 @@ where each row depends only on the noise-free mean along its axis. Two models (`
     preserved exactly: :math:`\sum_i w^x_i x_i = \bar x`.
 ``gaussian``
     The seed's model: the Gaussian density :math:`N(\text{node}; \bar e, σ^2)` on a stencil of
-    :math:`K_1 = 2 \lceil 2.5\, σ / h \rceil + 1` nodes (at least 3) around the nearest node,
-    shifted inside the grid, normalised to sum to 1. The stencil covers ±2.5 σ whatever the ratio
-    of noise to spacing: 3 nodes (the seed's 3×3×3) while σ ≤ 0.4 h, as on the default grid with
-    the default robot; a noisier robot or a finer grid gets a wider one. With a fixed 3 nodes the
-    row would cut the noise off at ±h: with the mean on a node its standard deviation comes out 10 %
-    low at σ = 0.75 h and 26 % at σ = h, and a mean between nodes is pulled towards the nearer.
+    :math:`K_1 = 2 \lfloor 3.72\, σ / h \rfloor + 1` nodes (at least 3) around the nearest node,
+    shifted inside the grid, normalised to sum to 1. The stencil holds every node that weighs at
+    least ``GAUSSIAN_MIN_WEIGHT`` = 1e-3 of the centre's with the mean on a node
+    (:math:`3.72 = \sqrt{2 \ln 1000}`), whatever the ratio of noise to spacing: 3 nodes (the
+    seed's 3×3×3) while σ < 0.54 h, as on the default grid with the default robot; a noisier robot
+    or a finer grid gets a wider one. With a fixed 3 nodes the row would cut the noise off at ±h:
+    with the mean on a node its standard deviation comes out 10 % low at σ = 0.75 h and 26 % at
+    σ = h, and a mean between nodes is pulled towards the nearer. Below 0.54 h the nodes at ±2 h
+    weigh under 1e-3 and change the row's spread by under 0.5 %.
 
 Means that leave the position grid are clamped to its boundary; θ is periodic. Rows have a fixed
 width K1 per axis, so a full distribution is ``K = K1x·K1y·K1θ`` (index, probability) pairs.
@@ -46,8 +49,9 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-#: The ``gaussian`` stencil covers the mean ± this many noise standard deviations.
-GAUSSIAN_SPAN = 2.5
+#: The ``gaussian`` stencil keeps every node whose weight, with the mean on the centre node, is at
+#: least this share of the centre's: half-width ``⌊(σ/h) √(2 ln(1/GAUSSIAN_MIN_WEIGHT))⌋`` (≥ 1).
+GAUSSIAN_MIN_WEIGHT = 1e-3
 
 
 def gauss_hermite(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -72,7 +76,8 @@ class AxisSpec:
     def width(self) -> int:
         """Fixed row width K1: the most nodes one row can touch."""
         if self.model == "gaussian":
-            half = max(1, math.ceil(GAUSSIAN_SPAN * self.sigma / self.h - 1e-9))
+            z = math.sqrt(2.0 * math.log(1.0 / GAUSSIAN_MIN_WEIGHT))  # 3.72 at 1e-3
+            half = max(1, math.floor(z * self.sigma / self.h + 1e-9))
             k = 2 * half + 1
             return k if self.periodic else min(k, self.n)
         if self.sigma == 0.0 or self.quadrature == 1:

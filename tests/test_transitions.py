@@ -50,7 +50,7 @@ def test_interp_variance_matches_noise_plus_interpolation():
 
 
 def test_gaussian_stencil_by_hand():
-    # σ = 0.4 h: 2.5 σ = h, the seed's 3-node stencil
+    # σ = 0.4 h: the seed's 3-node stencil (the nodes ±2 h weigh e^-12.5 of the centre's)
     ax = AxisSpec(lo=0.0, h=1.0, n=10, sigma=0.4, periodic=False, model="gaussian")
     assert ax.width == 3
     idx, w = axis_rows(jnp.asarray([4.0]), ax)
@@ -65,13 +65,14 @@ def test_gaussian_stencil_by_hand():
 
 
 def test_gaussian_stencil_widens_with_the_noise():
-    """K1 = 2⌈2.5 σ/h⌉ + 1: 5 nodes at σ = h/2 (weights by hand), 7 at σ = h; a stencil that covers
-    ±2.5 σ keeps the row's standard deviation within 3 % of σ, where 3 nodes lose 10-26 %."""
-    ax = AxisSpec(lo=0.0, h=1.0, n=20, sigma=0.5, periodic=False, model="gaussian")
+    """K1 = 2⌊3.72 σ/h⌋ + 1 (at least 3): every node weighing at least 1e-3 of the centre's with the
+    mean on a node. 5 nodes at σ = 0.6 h (weights by hand), 7 at σ = h; such a stencil keeps the
+    row's standard deviation within 3 % of σ from σ = 0.6 h up, where 3 nodes lose 10-26 %."""
+    ax = AxisSpec(lo=0.0, h=1.0, n=20, sigma=0.6, periodic=False, model="gaussian")
     assert ax.width == 5
     idx, w = axis_rows(jnp.asarray([9.0]), ax)
     assert np.asarray(idx[0]).tolist() == [7, 8, 9, 10, 11]
-    g = np.exp(-0.5 * (np.arange(-2, 3) / 0.5) ** 2)
+    g = np.exp(-0.5 * (np.arange(-2, 3) / 0.6) ** 2)
     np.testing.assert_allclose(np.asarray(w[0]), g / g.sum(), rtol=1e-6)
     assert AxisSpec(lo=0.0, h=1.0, n=20, sigma=1.0, periodic=False, model="gaussian").width == 7
     for sigma in (0.6, 0.75, 1.0):  # the row's spread against σ, mean on a node
@@ -83,6 +84,23 @@ def test_gaussian_stencil_widens_with_the_noise():
         g3 = np.exp(-0.5 * (d / sigma) ** 2)
         if sigma >= 0.75:
             assert math.sqrt(float(np.sum(g3 * d**2) / g3.sum())) < 0.9 * sigma
+
+
+def test_gaussian_stencil_drops_nodes_lighter_than_1e3_of_the_centre():
+    """At σ = h/2 the nodes ±2 h weigh e⁻⁸ = 3.4e-4 of the centre's: the stencil stays 3 nodes, and
+    the 5-node row they would make has the same spread within 0.5 % (the row's shortfall from σ
+    there comes from the lattice, not from the cut)."""
+    ax = AxisSpec(lo=0.0, h=1.0, n=20, sigma=0.5, periodic=False, model="gaussian")
+    assert ax.width == 3
+    assert math.exp(-0.5 * (2 / 0.5) ** 2) < 1e-3 < math.exp(-0.5 * (1 / 0.5) ** 2)
+    d3, d5 = np.arange(-1, 2), np.arange(-2, 3)
+    g3, g5 = np.exp(-0.5 * (d3 / 0.5) ** 2), np.exp(-0.5 * (d5 / 0.5) ** 2)
+    s3 = math.sqrt(float(np.sum(g3 * d3**2) / g3.sum()))
+    s5 = math.sqrt(float(np.sum(g5 * d5**2) / g5.sum()))
+    assert s3 == pytest.approx(s5, rel=5e-3)
+    idx, w = axis_rows(np.asarray([9.0]), ax, xp=np)
+    assert idx[0].tolist() == [8, 9, 10]
+    np.testing.assert_allclose(w[0], g3 / g3.sum(), rtol=1e-12)
 
 
 def test_periodic_axis_wraps():
