@@ -59,6 +59,9 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "guard without look-ahead": ([], {}, {"guard_ahead": 0.0}),
     "extent 0.9": ([], {"extent": 0.9}, {}),
     "extent 0.8": ([], {"extent": 0.8}, {}),
+    "heading interp": ([], {"heading_transition": "interp"}, {}),
+    "extent 0.8, heading interp": ([], {"extent": 0.8, "heading_transition": "interp"}, {}),
+    "extent 0.75, heading interp": ([], {"extent": 0.75, "heading_transition": "interp"}, {}),
     "nearest": ([], {}, {"mode": "nearest"}),
 }
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {

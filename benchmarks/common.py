@@ -85,12 +85,15 @@ def timeit_pair(fa, fb, repeat: int = 9, warmup: int = 1) -> tuple[dict, dict, f
     return _summary(ta), _summary(tb), statistics.median(a / b for a, b in zip(ta, tb, strict=True))
 
 
-def run_child(args: list[str], env: dict | None = None, timeout: float = 1800) -> dict:
-    """Run a command: wall time, exit code, peak RSS of *that* child (``os.wait4``), output tails."""
+def run_child(
+    args: list[str], env: dict | None = None, timeout: float = 1800, cwd: str | None = None
+) -> dict:
+    """Run a command (in ``cwd``): wall time, exit code, peak RSS of *that* child (``os.wait4``),
+    output tails."""
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         t0 = time.perf_counter()
         proc = subprocess.Popen(
-            args, stdout=out, stderr=err, text=True, env={**os.environ, **(env or {})}
+            args, stdout=out, stderr=err, text=True, env={**os.environ, **(env or {})}, cwd=cwd
         )
         deadline = t0 + timeout
         while True:

@@ -94,10 +94,11 @@ def build_axes(
     """The transition axes x, y, θ (static specs, no arrays)."""
     sx, sy, sth = scenario.robot.noise_std
     kw = {"model": settings.transition, "quadrature": settings.quadrature}
+    kth = {"model": settings.heading_transition, "quadrature": settings.quadrature}
     return (
         AxisSpec(lo=-settings.extent, h=grid.hx, n=grid.nx, sigma=float(sx), periodic=False, **kw),
         AxisSpec(lo=-settings.extent, h=grid.hy, n=grid.ny, sigma=float(sy), periodic=False, **kw),
-        AxisSpec(lo=-math.pi, h=grid.hth, n=grid.nth, sigma=float(sth), periodic=True, **kw),
+        AxisSpec(lo=-math.pi, h=grid.hth, n=grid.nth, sigma=float(sth), periodic=True, **kth),
     )
 
 

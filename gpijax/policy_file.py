@@ -151,7 +151,7 @@ def _policy_contents(
         "scenario_hash": scenario_hash(scenario),
         "scenario_toml": dumps_toml(scenario),
         "settings_json": json.dumps(settings.to_dict()),
-        "transition": settings.transition,
+        "transition": settings.transition_label,
         "extent": float(g.extent),
         "period": int(g.period),
         "history_json": json.dumps(hist),

@@ -79,7 +79,12 @@ class SolverSettings:
         transition: ``"interp"`` (Gauss-Hermite noise + multilinear weights; mean exact) or
             ``"gaussian"`` (the seed's: density on a stencil around the nearest node of every node
             weighing ≥ 1e-3 of the centre's, at least 3 per axis, normalised;
-            :mod:`gpijax.transitions`).
+            :mod:`gpijax.transitions`). The model of e_x and e_y.
+        heading_transition: the model of the e_θ axis (the same choices). ``"interp"`` splits
+            the noise-free mean between the two nearest heading nodes: the heading noise of these
+            robots is a few hundredths of the node spacing (0.004 rad against 2π/40), where the
+            ``"gaussian"`` density sampled at the nodes rounds every heading change to the nearest
+            node.
         eval_sweeps: policy-evaluation sweeps m per improvement (0 = value iteration).
         tol: stop when the policy is stable and the sup-norm Bellman residual ``‖T V - V‖∞``,
             relative to ``max(1, ‖T V‖∞)``, is below this (scale-free: values reach
@@ -103,6 +108,9 @@ class SolverSettings:
     )
     extent: float = number(1.0, "grid half-width E in metres", lo=0.0, lo_open=True)
     transition: str = choice("gaussian", "transition model", TRANSITIONS)
+    heading_transition: str = choice(
+        "gaussian", "transition model of the heading axis", TRANSITIONS
+    )
     eval_sweeps: int = integer(
         5,
         "policy-evaluation sweeps per improvement (0: value iteration)",
@@ -127,6 +135,13 @@ class SolverSettings:
 
     def __post_init__(self):
         validate(self)  # every field against its spec (gpijax.flags): one table, one place
+
+    @property
+    def transition_label(self) -> str:
+        """The transition models in words: ``"gaussian"``, or ``"gaussian, heading interp"``."""
+        if self.heading_transition == self.transition:
+            return self.transition
+        return f"{self.transition}, heading {self.heading_transition}"
 
     @property
     def res_str(self) -> str:

@@ -95,7 +95,7 @@ class _Progress:
         self.line(
             f"gpijax solve: {g.nx}x{g.ny}x{g.nth} x T={g.period} = {g.n_states:,} states, "
             f"{mdp.n_controls} controls, {g.n_states * mdp.n_controls / 1e6:.0f} M pairs, "
-            f"K={mdp.K} ({settings.transition}), est. peak {need / GIB:.2f} GiB, "
+            f"K={mdp.K} ({settings.transition_label}), est. peak {need / GIB:.2f} GiB, "
             f"{n_dev} {backend} device{'s' if n_dev > 1 else ''}"
             + (
                 " (JAX was started before gpijax could ask for one CPU device per core: import"

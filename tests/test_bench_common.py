@@ -26,3 +26,20 @@ def test_timeit_pair_alternates_and_pairs_ratios(monkeypatch):
     expected = sorted(x / y for x, y in zip(ta, tb, strict=True))
     assert abs(ratio - (expected[1] + expected[2]) / 2) < 1e-12
     assert 1.6 < ratio < 2.0  # below the true 2 only by the one-call drift inside a pair
+
+
+def test_vs_commit_runs_both_sides_alternately_and_names_a_bad_ref(monkeypatch, tmp_path):
+    """The reference side imports the package from its own worktree (the child's working
+    directory comes first on sys.path under ``-m``); a ref git does not know is a one-line exit."""
+    import pytest
+
+    from benchmarks import vs_commit
+
+    with pytest.raises(SystemExit, match=r"^vs_commit: --ref no-such-ref-1234: "):
+        vs_commit.main(["--ref", "no-such-ref-1234"])
+    seen = []
+    monkeypatch.setattr(vs_commit, "cold_solve", lambda src, args: seen.append(src) or 1.0)
+    monkeypatch.setattr(vs_commit, "write_result", lambda name, payload: tmp_path / name)
+    assert vs_commit.main(["--ref", "HEAD", "--rounds", "2", "--", "--res", "5x5x8"]) == 0
+    assert seen[0] == seen[2] == vs_commit.ROOT and seen[1] == seen[3] != vs_commit.ROOT
+    assert len(seen) == 4

@@ -49,17 +49,21 @@ def exact_policy_iteration(nxt, prob, cost, gamma, iters=100):
     raise AssertionError("exact PI did not converge")
 
 
-@pytest.mark.parametrize("transition", ["interp", "gaussian"])
-def test_matches_exact_policy_iteration(tiny_scenario, transition, assert_matches_exact):
-    settings = SolverSettings(transition=transition, **TINY)
+@pytest.mark.parametrize(
+    "transition, heading",
+    [("interp", "interp"), ("gaussian", "gaussian"), ("gaussian", "interp")],
+)
+def test_matches_exact_policy_iteration(tiny_scenario, transition, heading, assert_matches_exact):
+    settings = SolverSettings(transition=transition, heading_transition=heading, **TINY)
     arr = mdp_arrays(tiny_scenario, settings)
     exact = exact_policy_iteration(arr["next_index"], arr["prob"], arr["stage_cost"], arr["gamma"])
     assert_matches_exact(solve(tiny_scenario, settings), *exact)
 
 
-def test_improvement_kernel_equals_table_backup(tiny_scenario):
+@pytest.mark.parametrize("heading", ["gaussian", "interp"])
+def test_improvement_kernel_equals_table_backup(tiny_scenario, heading):
     """The shift-structured backup equals min_u ℓ + γ Σ p V[next] from the (NumPy) tables."""
-    settings = SolverSettings(**TINY)
+    settings = SolverSettings(heading_transition=heading, **TINY)
     arr = mdp_arrays(tiny_scenario, settings)
     mdp = arr["mdp"]
     rng = np.random.default_rng(0)

@@ -144,3 +144,22 @@ def test_gauss_hermite_moments():
     assert np.sum(w * x) == pytest.approx(0.0, abs=1e-12)
     assert np.sum(w * x**2) == pytest.approx(1.0)
     assert np.sum(w * x**4) == pytest.approx(3.0)
+
+
+def test_heading_axis_takes_its_own_model():
+    """``heading_transition`` sets the e_θ axis alone; with the interp model a heading mean between
+    two nodes is split between them (mean exact), where the gaussian density sampled at nodes
+    0.157 rad apart with σ = 0.004 rad puts it all on the nearer node."""
+    from gpijax.mdp import build_axes, error_grid
+    from gpijax.scenario import Scenario
+    from gpijax.settings import SolverSettings
+
+    sc, st = Scenario(), SolverSettings(heading_transition="interp")
+    ax, ay, ath = build_axes(sc, st, error_grid(sc, st))
+    assert (ax.model, ay.model, ath.model) == ("gaussian", "gaussian", "interp")
+    mean = np.asarray([ath.lo + 10.3 * ath.h])  # 30 % of the way from node 10 to node 11
+    idx, w = axis_rows(mean, ath, xp=np)
+    assert float(np.sum(w[0] * idx[0])) == pytest.approx(10.3, abs=1e-9)
+    gauss = AxisSpec(ath.lo, ath.h, ath.n, ath.sigma, periodic=True, model="gaussian")
+    gi, gw = axis_rows(mean, gauss, xp=np)
+    assert float(np.sum(gw[0] * gi[0])) == pytest.approx(10.0, abs=1e-9)
