@@ -11,7 +11,10 @@ pytree):
 - evaluation: up to ``m = eval_sweeps`` sweeps ``V ← ℓ_π + γ P_π V`` of the new policy, stopping
   early once a sweep moves V by less than ``tol · ‖T V‖∞ · (1 − γ) / (2γ)`` (the classical
   bound that makes the greedy policy of V ε-optimal); a policy that did not change is evaluated
-  to that tolerance (up to ``FINAL_SWEEPS``), which makes the step a policy-iteration step.
+  until a sweep moves V by less than ``tol · ‖T V‖∞ / 2`` (up to ``FINAL_SWEEPS``): while it stays
+  greedy, the next improvement's residual is then below ``γ tol ‖T V‖∞ / 2`` and the solve stops
+  there. (Evaluating it to the classical bound instead took 34 sweeps where 10 do at the
+  default grid, and left the residual 10x below the tolerance the solve asks for.)
 
 Stops when the policy is stable and the relative residual ``‖T V − V‖∞ / max(1, ‖T V‖∞)`` is
 below ``tol``. ``m = 0`` is value iteration.
@@ -230,7 +233,10 @@ class _Iteration:
         self.converged = changed == 0.0 and rel < st.tol
         sweeps = 0 if self.converged else (st.eval_sweeps if changed > 0.0 else self.final_sweeps)
         if sweeps > 0:
-            eval_tol = st.tol * scale * (1.0 - self.gamma) / (2.0 * self.gamma)
+            if changed > 0.0:
+                eval_tol = st.tol * scale * (1.0 - self.gamma) / (2.0 * self.gamma)
+            else:  # a stable policy: until the next improvement's residual is below tol / 2
+                eval_tol = 0.5 * st.tol * scale
             t1 = time.perf_counter()
             self.V, n_sw, delta = self.ops.evaluate(
                 self.data, self.V, self.policy, sweeps, eval_tol
