@@ -37,8 +37,8 @@ Example (the arrays of a 5x5x8 grid with 3x3 controls; T = 100 slices)::
     >>> data, shape = kernel_data(build_mdp(Scenario(), SolverSettings(res=(5, 5, 8), controls=(3, 3))))
     >>> data.x.band.shape  # (T, NTH, NV, band taps, n + 1 positions)
     (100, 8, 3, 6, 6)
-    >>> shape.nwp, data.th_band.shape  # ω padded to 8 lanes; θ band of 7 offsets
-    (8, (100, 8, 7))
+    >>> shape.nwp, data.th_band.shape  # ω padded to 8 lanes; θ band of 8 offsets
+    (8, (100, 8, 8))
 """
 
 from __future__ import annotations

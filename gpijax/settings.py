@@ -106,11 +106,9 @@ class SolverSettings:
     controls: tuple[int, int] = grid(
         (11, 21), "control grid NVxNW", axes=("NV", "NW"), mins=(1, 1), product_limit=MAX_CONTROLS
     )
-    extent: float = number(1.0, "grid half-width E in metres", lo=0.0, lo_open=True)
+    extent: float = number(0.8, "grid half-width E in metres", lo=0.0, lo_open=True)
     transition: str = choice("gaussian", "transition model", TRANSITIONS)
-    heading_transition: str = choice(
-        "gaussian", "transition model of the heading axis", TRANSITIONS
-    )
+    heading_transition: str = choice("interp", "transition model of the heading axis", TRANSITIONS)
     eval_sweeps: int = integer(
         5,
         "policy-evaluation sweeps per improvement (0: value iteration)",

@@ -6,7 +6,8 @@ rebuilt from the noise-free means of :func:`gpijax.dynamics.error_step` at every
 control), the noise std of the robot and the documented model semantics (``interp``:
 Gauss-Hermite quadrature then hat weights, mean and quadrature points clamped on the bounded
 axes, θ periodic; ``gaussian``: density on the 3-node stencil around the nearest node, shifted
-inside the bounded grid, normalised), with plain per-node loops. That MDP is solved exactly by
+inside the bounded grid, normalised; the heading axis by its own model), with plain per-node
+loops. That MDP is solved exactly by
 Howard's policy iteration (sparse direct solves) and compared with :func:`gpijax.solver.solve`.
 """
 
@@ -24,7 +25,8 @@ from gpijax.solver import solve
 
 TINY = dict(res=(5, 5, 8), controls=(3, 3), extent=1.0, eval_sweeps=10, tol=1e-6)
 QUADRATURE = 3  # the SolverSettings default, asserted below
-MODELS = ["gaussian", "interp"]
+#: (positions, heading) models: each alone, and the package default (gaussian positions, interp heading)
+MODELS = [("gaussian", "gaussian"), ("interp", "interp"), ("gaussian", "interp")]
 
 
 # ----------------------------------------------------------------------------- 1-D rows
@@ -116,7 +118,7 @@ def independent_model(scenario, settings):
                 mx, my, mth = means[t, s, u]
                 rx = _row(settings.transition, mx, -E, hx, NX, sx, False)
                 ry = _row(settings.transition, my, -E, hy, NY, sy, False)
-                rt = _row(settings.transition, mth, -math.pi, hth, NTH, sth, True)
+                rt = _row(settings.heading_transition, mth, -math.pi, hth, NTH, sth, True)
                 P[t, s, u] = np.einsum("i,j,k->ijk", rx, ry, rt).ravel()  # s' = (i*NY+j)*NTH+k
 
     cost = mdp.stage_state.reshape(T, S, 1).astype(float) + mdp.stage_control.reshape(
@@ -157,9 +159,10 @@ def howard(P, cost, gamma, iters=100):
     raise AssertionError("exact policy iteration did not converge")
 
 
-@pytest.fixture(scope="module", params=MODELS)
+@pytest.fixture(scope="module", params=MODELS, ids=lambda m: "-".join(m))
 def case(request, tiny_scenario):
-    settings = SolverSettings(transition=request.param, **TINY)
+    positions, heading = request.param
+    settings = SolverSettings(transition=positions, heading_transition=heading, **TINY)
     assert settings.quadrature == QUADRATURE
     mdp, means, P, cost = independent_model(tiny_scenario, settings)
     V_ex, pi_ex, Q_ex = howard(P, cost, mdp.gamma)
@@ -183,20 +186,23 @@ def test_independent_rows_are_distributions(case):
     g = mdp.grid
     assert np.all(P >= 0.0)
     np.testing.assert_allclose(P.sum(-1), 1.0, rtol=0, atol=1e-12)
-    if case["settings"].transition != "interp":
-        return
     # interp preserves the mean inside the grid (per axis, from the marginals of the full rows)
     T, S, U, _ = P.shape
     Pn = P.reshape(T, S, U, g.nx, g.ny, g.nth)
     sx, sy, _ = case["noise"]
     span = math.sqrt(3.0)  # largest |ξ| of 3-point Gauss-Hermite
-    for axis, nodes, sig, name in ((0, g.ex, sx, "x"), (1, g.ey, sy, "y")):
+    positions = (
+        () if case["settings"].transition != "interp" else ((0, g.ex, sx, "x"), (1, g.ey, sy, "y"))
+    )
+    for axis, nodes, sig, name in positions:
         marg = Pn.sum(axis=tuple(a for a in (3, 4, 5) if a != 3 + axis))  # (T, S, U, n)
         inside = np.abs(means[..., axis]) + sig * span <= g.extent
         assert inside.mean() > 0.5, name
         np.testing.assert_allclose(
             (marg @ nodes)[inside], means[..., axis][inside], rtol=0, atol=1e-12, err_msg=name
         )
+    if case["settings"].heading_transition != "interp":
+        return
     # θ: the circular offset of the nodes from the mean averages to zero
     marg = Pn.sum(axis=(3, 4))  # (T, S, U, NTH)
     off = np.mod(g.eth[None, None, None, :] - means[..., 2:3] + math.pi, 2 * math.pi) - math.pi

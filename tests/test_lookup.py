@@ -143,7 +143,10 @@ def test_off_grid_robot_does_not_park_facing_a_disc():
     from gpijax.simulation import simulate
 
     s = load_scenario("disc-between", overrides=["episode.steps=60"])
-    tab, _ = solve_cached(s, SolverSettings(res=(11, 11, 20), controls=(6, 11)))
+    # the table this case was built on (the grid and transitions of before 2026-12-23): a myopic
+    # controller parks on it, which is the premise checked below
+    grid = dict(res=(11, 11, 20), controls=(6, 11), extent=1.0, heading_transition="gaussian")
+    tab, _ = solve_cached(s, SolverSettings(**grid))
 
     def parked(ctrl):
         ep = simulate(s, ctrl, noise=False)
