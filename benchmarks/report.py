@@ -128,6 +128,8 @@ SUITE_RESULTS = (
     "suite_choose_gpi",
     "suite_choose_gpi_rollout",
     "suite_choose_gpi_heading",
+    "suite_choose_gpi_extent2",
+    "suite_choose_gpi_heading_extent",
     "suite_choose_cec",
     "suite_choose_cec_pose",
     "suite_report_variants_pose10",
@@ -204,6 +206,17 @@ def _suite_choose_sections() -> list[Section]:
             "Choosing the lookahead's heading read",
             " `gpi default` is the lookahead of that run (2026-12-20, with the rollout), reading the"
             " value linearly in e_θ; `heading cubic` became the default.",
+        ),
+        "gpi_extent2": (
+            "Choosing the grid's extent (with the 1e-3 stencil rule)",
+            " `gpi default` is the grid of that run (2026-12-23): ±1 m, the gaussian heading, the"
+            " stencil of every node weighing ≥ 1e-3 of the centre's.",
+        ),
+        "gpi_heading_extent": (
+            "Choosing the heading's transition model and the extent",
+            " The interp heading at ±1 m, ±0.8 m and ±0.75 m (2026-12-23), against the same run's"
+            " ±1 m gaussian-heading grid in the table above; `extent 0.8, heading interp` became"
+            " the default.",
         ),
         "cec": ("Choosing the CEC defaults on the suite", ""),
         "cec_pose": (
@@ -678,10 +691,29 @@ def _suite_part() -> list[Section]:
     return [*suite, ("Dates of these results", note)]
 
 
+def _vs_commit_section() -> list[Section]:
+    """Cold solves of a checkout against reference commits, alternately (``vs_commit_*.json``)."""
+    out = []
+    for path in sorted(RESULTS.glob("vs_commit*.json")):
+        doc = json.loads(path.read_text())
+        args = " ".join(doc["solve_args"]) or "(defaults)"
+        body = (
+            f"`python -m benchmarks.vs_commit --ref {doc['ref']} --rounds {doc['rounds']} -- {args}`"
+            f" ({doc['machine']['date'][:10]}): cold `gpijax solve` of {doc['head']} and of"
+            f" {doc['ref']} alternately, fresh policy and compilation caches each. This / reference:"
+            f" **{doc['median_pair_ratio']:.3f}** by the median of adjacent pairs,"
+            f" {doc['ratio_of_medians']:.3f} by the ratio of medians.\n\n"
+            + table(doc["rows"], list(doc["rows"][0]))
+        )
+        out.append((f"Cold solve against {doc['ref']}", body))
+    return out
+
+
 #: The sections after the suite's, in the report's order.
 SECTIONS = (
     _controllers_section,
     _solve_section,
+    _vs_commit_section,
     _sweep_section,
     _floor_section,
     _devices_section,
