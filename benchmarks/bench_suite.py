@@ -51,6 +51,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "heading linear (2026-12-20)": ([], {}, {"heading_interp": "linear"}),
     "no last-resort check": ([], {}, {"safety": False}),
     "solve margin 0.19 m": ([], {"obstacle_margin": 0.19}, {}),
+    "solve margin 0.05 m": ([], {"obstacle_margin": 0.05}, {}),
     "guard 0.12 m, no check (2026-12-18)": ([], {}, {"guard_margin": 0.12, "safety": False}),
     "qn=0 (0.1.0 cost)": (OLD_COST, {}, {}),
     "qn=0, clamp, no guard (0.1.0)": (OLD_COST, {}, {"extend": False, "guard": False}),
