@@ -106,6 +106,9 @@ class PolicyTable:
 
         try:
             d = json.loads(self.attrs["settings_json"])
+            if isinstance(d, dict) and "transition" in d:
+                # files written before heading_transition existed used one model on every axis
+                d.setdefault("heading_transition", d["transition"])
             return SolverSettings(
                 **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
             )

@@ -34,6 +34,23 @@ def test_round_trip(solved):
     assert tab.scenario == s
 
 
+def test_settings_of_a_file_from_before_heading_transition(solved, tmp_path, copy_and_edit):
+    """A file written before ``heading_transition`` existed used its ``transition`` on every axis,
+    and its settings read back that way (not as today's default heading model)."""
+    import json
+
+    def edit(f):
+        d = json.loads(f.attrs["settings_json"])
+        d.pop("heading_transition")
+        d["transition"] = "gaussian"
+        f.attrs["settings_json"] = json.dumps(d)
+
+    p = copy_and_edit(solved[2], tmp_path / "old.h5", edit)
+    settings = load_policy(p).settings
+    assert settings.transition == settings.heading_transition == "gaussian"
+    assert SMALL.heading_transition == "interp"  # today's default, which it must not take
+
+
 def test_missing_dataset(solved, tmp_path, copy_and_edit):
     p = copy_and_edit(solved[2], tmp_path / "m.h5", lambda f: f.__delitem__("value"))
     with pytest.raises(PolicyFileError, match="missing dataset /value"):
