@@ -343,16 +343,9 @@ def _grid_label(res: str, controls: str, extent: float) -> str:
 
 def _cold_solve_s(res: str, controls: str, extent: float) -> float:
     """Wall time of a cold ``gpijax solve`` of the default scenario in a fresh process and cache."""
-    import tempfile
+    from benchmarks.vs_commit import ROOT, cold_solve
 
-    from benchmarks.common import gpijax_cmd, run_child
-
-    with tempfile.TemporaryDirectory() as cache:
-        args = [*gpijax_cmd(), "solve", "--res", res, "--controls", controls, "--quiet"]
-        r = run_child(args + ["--extent", str(extent)], env={"GPIJAX_CACHE": cache})
-    if r["returncode"]:
-        raise SystemExit(f"gpijax solve --res {res} failed: {r['stderr_tail'][-300:]}")
-    return r["wall_s"]
+    return cold_solve(ROOT, ["--res", res, "--controls", controls, "--extent", str(extent)])
 
 
 def grid_rows(rows: list[dict], solve_s: dict[str, float], base: str) -> list[dict]:
