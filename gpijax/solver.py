@@ -12,7 +12,8 @@ pytree):
   early once a sweep moves V by less than ``tol · ‖T V‖∞ · (1 − γ) / (2γ)`` (the classical
   bound that makes the greedy policy of V ε-optimal); a policy that did not change is evaluated
   until a sweep moves V by less than ``tol · ‖T V‖∞ / 2`` (up to ``FINAL_SWEEPS``): while it stays
-  greedy, the next improvement's residual is then below ``γ tol ‖T V‖∞ / 2`` and the solve stops
+  greedy, the next improvement's residual is then about ``γ tol ‖T V‖∞ / 2`` (up to the tie rule
+  and float32 rounding: 5.2e-6 relative at tol = 1e-5 at the default grid) and the solve stops
   there. (Evaluating it to the classical bound instead took 34 sweeps where 10 do at the
   default grid, and left the residual 10x below the tolerance the solve asks for.)
 
