@@ -7,7 +7,8 @@ computed once per solve in float64 on the host, then cast to float32) and :class
 
 - :func:`improve_block`: ``(T V)_t = ℓ_s + min_u [ℓ_u(u) + γ E V_{t+1}]`` and its greedy policy;
 - :func:`evaluate_block`: ``(T_π V)_t = ℓ_π + γ P_π V_{t+1}`` for a fixed policy, with no stored
-  transition tables.
+  transition tables: each state's row start and weights under the policy
+  (:func:`evaluation_rows`) are gathered once per evaluation, then read by every sweep.
 
 **Why shifts.** Along a bounded axis with spacing h the noise-free mean of node i under the
 slice's displacement δ (which depends on (t, θ, v), not on i) is ``i + s`` in node units,
@@ -345,58 +346,74 @@ def improve_block(data: KernelData, Vnext, old, shape: KernelShape, tie_abs=TIE_
     return m.reshape(grid) + data.ls, best.reshape(grid)
 
 
-def _evaluate_slice(args, shape: KernelShape):
-    import jax
+class EvaluationRows(NamedTuple):
+    """A fixed policy's rows of a block of slices, gathered once per evaluation
+    (:func:`evaluation_rows`); every sweep then reads them as they are."""
+
+    index: object  # (Tb, NTH, NX, NY) int32: each state's first next node, flat in A (below)
+    wx: object  # (Tb, NTH, NX, NY, Kx) float32: its x row's weights
+    wy: object  # (Tb, NTH, NX, NY, Ky) float32: its y row's weights
+    cost: object  # (Tb, NTH, NX, NY) float32: ℓ_π = ℓ_s + ℓ_u(π)
+
+
+def _evaluation_rows_slice(args, shape: KernelShape):
     import jax.numpy as jnp
-    from jax import lax
 
     s = shape
-    Vn3, pol, base, band, xr, yr, lpi = args
-    D = band.shape[-1]
-    planes = jnp.stack(
-        [lax.dynamic_slice(Vn3, (base + d, 0, 0), (s.nth, s.nx, s.ny)) for d in range(D)]
-    )
-    A = jnp.einsum("dtxy,wd->wtxy", planes, band)  # (NWP, NTH, NX, NY): θ step of every ω
+    pol, xr, yr, ls = args
     v, w = pol // s.nw, pol % s.nw
     th = jnp.arange(s.nth)[:, None, None]
     # one gather per axis and state: (first index, weights) of its row under its speed
     rx = xr[th, v, jnp.arange(s.nx)[None, :, None]]  # (NTH, NX, NY, 1 + Kx)
     ry = yr[th, v, jnp.arange(s.ny)[None, None, :]]
-    kx, ky = xr.shape[-1] - 1, yr.shape[-1] - 1
-
-    def window(w_, t_, x0, y0):  # the Kx x Ky block of next states (a gather of windows)
-        return lax.dynamic_slice(A, (w_, t_, x0, y0), (1, 1, kx, ky))[0, 0]
-
-    ths = jnp.broadcast_to(th, pol.shape)
-    blocks = jax.vmap(window)(
-        w.reshape(-1),
-        ths.reshape(-1),
-        rx[..., 0].astype(jnp.int32).reshape(-1),
-        ry[..., 0].astype(jnp.int32).reshape(-1),
-    ).reshape(pol.shape + (kx, ky))
-    ev = jnp.einsum("...a,...b,...ab->...", rx[..., 1:], ry[..., 1:], blocks)
-    return lpi + s.gamma * ev
+    x0, y0 = rx[..., 0].astype(jnp.int32), ry[..., 0].astype(jnp.int32)
+    # the flat index of node (ω, θ, x0, y0) of the slice's θ-stepped planes A (NWP, NTH, NX, NY)
+    index = ((w * s.nth + th) * s.nx + x0) * s.ny + y0
+    return EvaluationRows(index, rx[..., 1:], ry[..., 1:], ls)
 
 
-def policy_cost(data: KernelData, policy, shape: KernelShape):
-    """``ℓ_π = ℓ_s + ℓ_u(π)`` of a block of slices (fixed while a policy is evaluated)."""
-    return data.ls + data.lu[policy // shape.nw, policy % shape.nw]
+def evaluation_rows(data: KernelData, policy, shape: KernelShape) -> EvaluationRows:
+    """The rows a block of slices reads under ``policy`` (``(Tb, NTH, NX, NY)`` control indices)
+    and its cost ``ℓ_π = ℓ_s + ℓ_u(π)``: fixed while the policy is evaluated, so gathered once
+    rather than in every sweep."""
+    from jax import lax
+
+    cost = data.ls + data.lu[policy // shape.nw, policy % shape.nw]
+    return lax.map(
+        lambda args: _evaluation_rows_slice(args, shape),
+        (policy, data.x.rows, data.y.rows, cost),
+    )
 
 
-def evaluate_block(data: KernelData, Vnext, policy, lpi, shape: KernelShape):
-    """``ℓ_π + γ P_π V_{t+1}`` for a block of slices (no stored transition tables); ``lpi`` is
-    :func:`policy_cost`, computed once per evaluation rather than in every sweep."""
+def _evaluate_slice(args, shape: KernelShape):
+    import jax.numpy as jnp
+    from jax import lax
+
+    s = shape
+    Vn3, base, band, rows = args
+    D = band.shape[-1]
+    planes = jnp.stack(
+        [lax.dynamic_slice(Vn3, (base + d, 0, 0), (s.nth, s.nx, s.ny)) for d in range(D)]
+    )
+    A = jnp.einsum("dtxy,wd->wtxy", planes, band).reshape(-1)  # θ step of every ω, flat
+    # E V = Σ_a wx_a Σ_b wy_b A[ω, θ, x0 + a, y0 + b]: one scalar gather per tap (a gather of
+    # Kx x Ky windows took twice as long on CPU)
+    ev = 0.0
+    for a in range(rows.wx.shape[-1]):
+        row = 0.0
+        for b in range(rows.wy.shape[-1]):
+            row = row + rows.wy[..., b] * A[rows.index + (a * s.ny + b)]
+        ev = ev + rows.wx[..., a] * row
+    return rows.cost + s.gamma * ev
+
+
+def evaluate_block(data: KernelData, Vnext, rows: EvaluationRows, shape: KernelShape):
+    """``ℓ_π + γ P_π V_{t+1}`` for a block of slices (no stored transition tables): the policy's
+    ``rows`` are :func:`evaluation_rows`, gathered once per evaluation rather than in every
+    sweep."""
     from jax import lax
 
     return lax.map(
         lambda args: _evaluate_slice(args, shape),
-        (
-            _tiled(Vnext),
-            policy,
-            data.th_base,
-            data.th_band,
-            data.x.rows,
-            data.y.rows,
-            lpi,
-        ),
+        (_tiled(Vnext), data.th_base, data.th_band, rows),
     )

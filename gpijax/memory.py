@@ -42,9 +42,10 @@ def _estimate(T: int, nx: int, ny: int, nth: int, nv: int, nw: int, K1: int) -> 
     data = kernel_bytes((T, nx, ny, nth), nv, nw, K1)
     host = 3 * data // 2  # the float64 rows the kernel data is cast from (transient)
     nwp = -(-nw // LANES) * LANES
-    per_slice = nx * ny * nth * (3 * nwp + 8 * K1 * K1) * 4  # one evaluation slice
+    per_slice = nx * ny * nth * (3 * nwp + 4 * K1 * K1) * 4  # one evaluation slice
+    rows = n_states * (2 + 2 * K1) * 4  # a policy's evaluation rows (kernels.evaluation_rows)
     base = 450 * 1024**2  # JAX runtime and compiled code
-    return int(values + data + host + per_slice + base)
+    return int(values + data + host + per_slice + rows + base)
 
 
 def _sizes(mdp: DiscreteMDP) -> tuple[int, ...]:

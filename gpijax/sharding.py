@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .devices import configure_cpu_devices
-from .kernels import TIE_RTOL, KernelShape, evaluate_block, improve_block, policy_cost
+from .kernels import TIE_RTOL, KernelShape, evaluate_block, evaluation_rows, improve_block
 
 configure_cpu_devices()  # before JAX starts its backend (no-op when it already has)
 
@@ -109,7 +109,7 @@ def _improve_local(blocks: _TimeBlocks, shape: KernelShape, data, V, policy, tie
 
 def _evaluate_local(blocks: _TimeBlocks, shape: KernelShape, data, V, policy, max_sweeps, tol):
     """One device's evaluation loop: ``(V, sweeps, last change)``."""
-    lpi = policy_cost(data, policy, shape)  # loop-invariant
+    rows = evaluation_rows(data, policy, shape)  # loop-invariant: gathered once
 
     def cond(c):
         n, _, delta = c
@@ -117,7 +117,7 @@ def _evaluate_local(blocks: _TimeBlocks, shape: KernelShape, data, V, policy, ma
 
     def body(c):
         n, Vb, _ = c
-        Vn = evaluate_block(data, blocks.successor(Vb), policy, lpi, shape)
+        Vn = evaluate_block(data, blocks.successor(Vb), rows, shape)
         return n + 1, Vn, blocks.vmax(jnp.abs(Vn - Vb))
 
     n, Vb, delta = lax.while_loop(cond, body, (0, V, jnp.float32(jnp.inf)))
