@@ -64,6 +64,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "extent 0.8, heading interp": ([], {"extent": 0.8, "heading_transition": "interp"}, {}),
     "extent 0.75, heading interp": ([], {"extent": 0.75, "heading_transition": "interp"}, {}),
     "nearest": ([], {}, {"mode": "nearest"}),
+    "continuation read": ([], {}, {"value_read": "continuation"}),
 }
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),

@@ -277,8 +277,10 @@ def _add_simulate(sub) -> None:
     from .settings import (
         DEFAULT_HEADING_INTERP,
         DEFAULT_ROLLOUT_STEPS,
+        DEFAULT_VALUE_READ,
         HEADING_INTERPS,
         MAX_ROLLOUT_STEPS,
+        VALUE_READS,
     )
     from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE
     from .settings import LOOKUP_MODES as MODES
@@ -330,6 +332,13 @@ def _add_simulate(sub) -> None:
         default=DEFAULT_HEADING_INTERP,
         help="GPI lookahead: read the value between heading nodes cubically (Catmull-Rom) or "
         f"linearly (default {DEFAULT_HEADING_INTERP})",
+    )
+    sim.add_argument(
+        "--value-read",
+        choices=VALUE_READS,
+        default=DEFAULT_VALUE_READ,
+        help="GPI lookahead: read the value V between nodes, or its continuation V - l_s with the "
+        f"tracking cost l_s added exactly (default {DEFAULT_VALUE_READ})",
     )
     sim.add_argument(
         "--no-guard",

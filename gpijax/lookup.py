@@ -74,7 +74,14 @@ from .dynamics import error_step, tracking_error, unicycle_step, wrap_angle
 from .errors import GpijaxError, PolicyFileError
 from .policy_file import PolicyTable
 from .safety import CONTACT_PROBABILITY, SafetyCheck, normalized_clearance, position_stds
-from .settings import DEFAULT_HEADING_INTERP, DEFAULT_ROLLOUT_STEPS, HEADING_INTERPS, SolverSettings
+from .settings import (
+    DEFAULT_HEADING_INTERP,
+    DEFAULT_ROLLOUT_STEPS,
+    DEFAULT_VALUE_READ,
+    HEADING_INTERPS,
+    VALUE_READS,
+    SolverSettings,
+)
 from .settings import DEFAULT_LOOKUP_MODE as DEFAULT_MODE  # the one default (CLI, demo, notebooks)
 from .settings import LOOKUP_MODES as MODES
 from .solution import Solution
@@ -111,6 +118,11 @@ class LookupController:
             ``"linear"`` (multilinear in all three errors) or ``"cubic"`` (Catmull-Rom in ``e_θ``,
             linear in position: :meth:`~gpijax.grid.ErrorGrid.cubic_heading`; the default
             :data:`~gpijax.settings.DEFAULT_HEADING_INTERP`, chosen on the suite).
+        value_read: lookahead only: ``"value"`` (the default
+            :data:`~gpijax.settings.DEFAULT_VALUE_READ`) reads ``V`` itself between nodes;
+            ``"continuation"`` reads ``V − ℓ_s`` (the tracking cost ``ℓ_s`` at each node taken
+            off) and adds ``ℓ_s`` at the query point exactly, so the norm's cone at zero error is
+            not interpolated.
         turning: the same for the last-resort check (``SafetyCheck(turning=)``); ``None`` (the
             default): where the proposals see that price too (the lookahead with its guard and
             ``guard_turning``). A check that prices what the proposals do not see replaces the
@@ -133,6 +145,7 @@ class LookupController:
         turning: bool | None = None,
         rollout_steps: int = DEFAULT_ROLLOUT_STEPS,
         heading_interp: str = DEFAULT_HEADING_INTERP,
+        value_read: str = DEFAULT_VALUE_READ,
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -184,6 +197,14 @@ class LookupController:
         self._read = (
             table.grid.cubic_heading if heading_interp == "cubic" else table.grid.multilinear
         )
+        if value_read not in VALUE_READS:
+            raise ValueError(f"value_read must be one of {VALUE_READS}, got {value_read!r}")
+        self.value_read = value_read
+        self._table = table.value
+        if value_read == "continuation":  # C = V - ℓ_s at the nodes; ℓ_s is added exactly
+            g = table.grid
+            ex, ey, eth = np.meshgrid(g.ex, g.ey, g.eth, indexing="ij")
+            self._table = table.value - self.cost.tracking_cost(ex, ey, eth)[None]
         if int(rollout_steps) < 0:
             raise ValueError(f"rollout_steps must be >= 0, got {rollout_steps}")
         self.rollout_steps = int(rollout_steps)
@@ -203,15 +224,19 @@ class LookupController:
         """``Ṽ_t(e)`` for errors ``e`` of shape ``(..., 3)``: on the grid read as ``heading_interp``
         says (:meth:`~gpijax.grid.ErrorGrid.multilinear` or
         :meth:`~gpijax.grid.ErrorGrid.cubic_heading`), beyond it extended."""
-        g, tab = self.grid, self.table
+        g = self.grid
         ix, iy, ith, w = self._read(e)
-        v = np.sum(w * tab.value[t % self.T, ix, iy, ith], axis=-1)
-        if self.extend:
+        v = np.sum(w * self._table[t % self.T, ix, iy, ith], axis=-1)
+        continuation = self.value_read == "continuation"
+        if self.extend or continuation:
             E = g.extent
             ex, ey, eth = e[..., 0], e[..., 1], e[..., 2]
             cx, cy = np.clip(ex, -E, E), np.clip(ey, -E, E)
-            excess = self.cost.tracking_cost(ex, ey, eth) - self.cost.tracking_cost(cx, cy, eth)
-            v = v + excess / (1.0 - self.gamma)
+            inner = self.cost.tracking_cost(cx, cy, eth)
+            if continuation:
+                v = v + inner
+            if self.extend:
+                v = v + (self.cost.tracking_cost(ex, ey, eth) - inner) / (1.0 - self.gamma)
         return v
 
     def base_control(self, t: int, poses: np.ndarray) -> np.ndarray:

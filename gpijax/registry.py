@@ -33,7 +33,12 @@ from typing import Any
 
 from .errors import GpijaxError
 from .flags import field_specs
-from .settings import DEFAULT_HEADING_INTERP, DEFAULT_ROLLOUT_STEPS, SolverSettings
+from .settings import (
+    DEFAULT_HEADING_INTERP,
+    DEFAULT_ROLLOUT_STEPS,
+    DEFAULT_VALUE_READ,
+    SolverSettings,
+)
 
 #: The entry-point group other packages register their controllers through.
 ENTRY_POINT_GROUP = "gpijax.controllers"
@@ -193,6 +198,7 @@ def _make_gpi(scenario, options):
         guard=options.guard,
         rollout_steps=getattr(options, "rollout_steps", DEFAULT_ROLLOUT_STEPS),
         heading_interp=getattr(options, "heading_interp", DEFAULT_HEADING_INTERP),
+        value_read=getattr(options, "value_read", DEFAULT_VALUE_READ),
         contact_probability=options.contact_probability,
         safety=options.safety,
     )

@@ -31,6 +31,11 @@ DEFAULT_ROLLOUT_STEPS = 20
 #: ``--heading-interp``): Catmull-Rom in e_θ (chosen on the suite), or multilinear.
 HEADING_INTERPS = ("linear", "cubic")
 DEFAULT_HEADING_INTERP = "cubic"
+#: How the lookahead reads the value between nodes (``value_read``, ``--value-read``): ``V``
+#: itself, or its continuation ``V − ℓ_s`` with the tracking cost ``ℓ_s`` added exactly at the
+#: query point (off by default: 0.4 % on the suite's mean ratio, not yet reported and stressed).
+VALUE_READS = ("value", "continuation")
+DEFAULT_VALUE_READ = "value"
 #: Most rollout steps accepted (a rollout longer than a few reference periods prices nothing more).
 MAX_ROLLOUT_STEPS = 1000
 #: Most nodes along one axis of the error grid.

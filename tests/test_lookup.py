@@ -325,3 +325,30 @@ def test_heading_interp_reads_the_table_at_nodes_and_differs_between(policy):
     assert np.max(np.abs(cub.extended_value(3, mid) - lin.extended_value(3, mid))) > 1e-3
     with pytest.raises(ValueError, match="heading_interp"):
         LookupController(tab, heading_interp="spline")
+
+
+def test_continuation_read_is_the_value_at_nodes_and_exact_for_the_stage_cost(policy):
+    s, tab = policy
+    g = tab.grid
+    val = LookupController(tab, value_read="value")
+    con = LookupController(tab, value_read="continuation")
+    nodes = np.stack(np.meshgrid(g.ex, g.ey, g.eth, indexing="ij"), -1).reshape(-1, 3)
+    # at the nodes V - ℓ_s + ℓ_s is V itself, read either way
+    np.testing.assert_allclose(con.extended_value(5, nodes), tab.value[5].reshape(-1), rtol=1e-6)
+    # a table whose value is its own tracking cost: the continuation read is that cost exactly
+    # anywhere on the grid (C = 0), the value read interpolates it (the norm's cone at zero)
+    ex, ey, eth = np.meshgrid(g.ex, g.ey, g.eth, indexing="ij")
+    own = dataclasses.replace(
+        tab, value=np.broadcast_to(s.cost.tracking_cost(ex, ey, eth), tab.value.shape)
+    )
+    pts = np.array([[0.5 * g.hx, 0.5 * g.hy, 0.5 * g.hth], [0.01, -0.03, 0.02], [0.0, 0.0, 0.0]])
+    exact = s.cost.tracking_cost(pts[:, 0], pts[:, 1], pts[:, 2])
+    read = LookupController(own, value_read="continuation").extended_value(0, pts)
+    np.testing.assert_allclose(read, exact, rtol=1e-12, atol=1e-12)
+    interp = LookupController(own, value_read="value").extended_value(0, pts)
+    assert interp[0] - exact[0] > 0.1 * s.cost.qn * g.hx  # bilinear over a cone reads high
+    # off the grid both add the same extension to the same clamped read
+    far = np.array([[g.extent + 0.3, 0.0, 0.0]])
+    np.testing.assert_allclose(con.extended_value(5, far), val.extended_value(5, far), rtol=1e-6)
+    with pytest.raises(ValueError, match="value_read"):
+        LookupController(tab, value_read="exact")
