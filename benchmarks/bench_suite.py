@@ -65,6 +65,9 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "extent 0.75, heading interp": ([], {"extent": 0.75, "heading_transition": "interp"}, {}),
     "nearest": ([], {}, {"mode": "nearest"}),
     "continuation read": ([], {}, {"value_read": "continuation"}),
+    "tol 1e-6": ([], {"tol": 1e-6}, {}),
+    "tol 1e-4": ([], {"tol": 1e-4}, {}),
+    "tol 1e-3": ([], {"tol": 1e-3}, {}),
 }
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),

@@ -65,14 +65,15 @@ def value_bound(sol, tol: float) -> float:
 
 
 def test_default_cold_solve_is_unchanged(tiny_scenario, cold):
-    """No warm start, and a warm start at the cold start itself (zero value, no policy): the
-    same improvements and bit-identical arrays as ``solve`` without the new arguments."""
+    """No warm start, and a warm start at the cold start itself (the state cost ℓ_s, no
+    policy): the same improvements and bit-identical arrays as ``solve`` without the new
+    arguments."""
     again = solve(tiny_scenario, FINE, initial_value=None, initial_policy=None)
     g = cold.grid
     at_zero = solve(
         tiny_scenario,
         FINE,
-        initial_value=np.zeros(g.shape, np.float32),
+        initial_value=cold.mdp.stage_state,
         initial_policy=np.full(g.shape, -1, np.int32),
     )
     drop = {"improve_s", "evaluate_s", "elapsed_s"}

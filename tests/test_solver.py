@@ -90,6 +90,28 @@ def test_value_iteration_is_m_zero(tiny_scenario):
     np.testing.assert_allclose(a.value, b.value, rtol=1e-4, atol=1e-5 * np.abs(b.value).max())
 
 
+def test_a_cold_solve_starts_from_the_state_cost(tiny_scenario):
+    """The first improvement of a cold solve is T ℓ_s (the table backup of the state cost), and
+    the fixed point is the one reached from zero, within the stopping rule."""
+    settings = SolverSettings(**{**TINY, "eval_sweeps": 0, "max_iter": 1})
+    arr = mdp_arrays(tiny_scenario, settings)
+    mdp = arr["mdp"]
+    T, S = mdp.grid.period, mdp.grid.states_per_slice
+    ls = mdp.stage_state
+    Q = arr["stage_cost"] + mdp.gamma * np.sum(
+        arr["prob"] * ls.reshape(-1)[arr["next_index"]], axis=-1
+    )
+    first = solve(tiny_scenario, settings)
+    np.testing.assert_allclose(first.value.reshape(T, S), Q.min(-1), rtol=2e-6)
+    cold = solve(tiny_scenario, SolverSettings(**TINY))
+    zero = solve(tiny_scenario, SolverSettings(**TINY), initial_value=np.zeros(ls.shape))
+    assert cold.converged and zero.converged
+    scale = np.abs(cold.value).max()
+    bound = 2 * mdp.gamma / (1 - mdp.gamma) * TINY["tol"] * scale + 1e-6 * scale
+    np.testing.assert_allclose(cold.value, zero.value, rtol=0, atol=bound)
+    assert np.all(ls >= 0) and np.all(cold.value >= ls - 1e-6 * scale)  # ℓ_s ≤ V*
+
+
 def test_obstacle_nodes_get_the_prohibitive_cost():
     from gpijax.scenario import Scenario
 
