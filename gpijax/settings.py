@@ -121,7 +121,7 @@ class SolverSettings:
         limit=MAX_EVAL_SWEEPS,
     )
     tol: float = number(
-        1e-5,
+        1e-4,
         "relative sup-norm Bellman residual tolerance",
         lo=0.0,
         hi=1.0,
