@@ -697,15 +697,21 @@ def _vs_commit_section() -> list[Section]:
     for path in sorted(RESULTS.glob("vs_commit*.json")):
         doc = json.loads(path.read_text())
         args = " ".join(doc["solve_args"]) or "(defaults)"
+        ref_args = doc.get("ref_solve_args", doc["solve_args"])
+        differ = ref_args != doc["solve_args"]
+        flag = f' --ref-args="{" ".join(ref_args)}"' if differ else ""
+        what = f" ({args} here, {' '.join(ref_args) or '(defaults)'} there)" if differ else ""
         body = (
-            f"`python -m benchmarks.vs_commit --ref {doc['ref']} --rounds {doc['rounds']} -- {args}`"
-            f" ({doc['machine']['date'][:10]}): cold `gpijax solve` of {doc['head']} and of"
-            f" {doc['ref']} alternately, fresh policy and compilation caches each. This / reference:"
+            f"`python -m benchmarks.vs_commit --ref {doc['ref']} --rounds {doc['rounds']}{flag}"
+            f" -- {args}` ({doc['machine']['date'][:10]}): cold `gpijax solve` of {doc['head']} and"
+            f" of {doc['ref']}{what} alternately, fresh policy and compilation caches each."
+            " This / reference:"
             f" **{doc['median_pair_ratio']:.3f}** by the median of adjacent pairs,"
             f" {doc['ratio_of_medians']:.3f} by the ratio of medians.\n\n"
             + table(doc["rows"], list(doc["rows"][0]))
         )
-        out.append((f"Cold solve against {doc['ref']}", body))
+        title = f"Cold solve against {doc['ref']}"
+        out.append((title + (f": {args} against {' '.join(ref_args)}" if differ else ""), body))
     return out
 
 

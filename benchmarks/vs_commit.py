@@ -9,12 +9,18 @@ of their medians and the median ratio of adjacent pairs (:func:`benchmarks.commo
     python -m benchmarks.vs_commit --ref b6f1fae --rounds 6 -- --res 21x21x40
 
 Arguments after ``--`` go to ``gpijax solve`` on both sides (default: none, each side's default
-grid). Writes ``results/vs_commit[_TAG].json``.
+grid); ``--ref-args`` gives the reference side its own, e.g. a finer grid here against the
+reference's default grid (the issue's "41x41x80 in at most 3x the 21x21x40 solve")::
+
+    python -m benchmarks.vs_commit --ref b6f1fae --ref-args="--res 21x21x40" -- --res 41x41x80
+
+Writes ``results/vs_commit[_TAG].json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -43,7 +49,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ref", required=True, help="the reference commit (e.g. b6f1fae)")
     ap.add_argument("--rounds", type=int, default=6, help="solves of each side (default 6)")
     ap.add_argument("--tag", default="", help="suffix of the result file name")
+    ap.add_argument(
+        "--ref-args",
+        default=None,
+        help="the reference side's `gpijax solve` arguments, quoted (default: those after --)",
+    )
     opts, solve_args = ap.parse_args(argv[:split]), argv[split + 1 :]
+    ref_args = solve_args if opts.ref_args is None else shlex.split(opts.ref_args)
     with tempfile.TemporaryDirectory() as tmp:
         ref = Path(tmp) / "ref"
         try:
@@ -59,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             here, there, pair = timeit_pair(
                 lambda: cold_solve(ROOT, solve_args),
-                lambda: cold_solve(ref, solve_args),
+                lambda: cold_solve(ref, ref_args),
                 repeat=opts.rounds,
                 warmup=0,
             )
@@ -77,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         "ref": opts.ref,
         "head": head,
         "solve_args": solve_args,
+        "ref_solve_args": ref_args,
         "rounds": opts.rounds,
         "rows": rows,
         "ratio_of_medians": here["median_s"] / there["median_s"],

@@ -38,8 +38,14 @@ def test_vs_commit_runs_both_sides_alternately_and_names_a_bad_ref(monkeypatch, 
     with pytest.raises(SystemExit, match=r"^vs_commit: --ref no-such-ref-1234: "):
         vs_commit.main(["--ref", "no-such-ref-1234"])
     seen = []
-    monkeypatch.setattr(vs_commit, "cold_solve", lambda src, args: seen.append(src) or 1.0)
+    monkeypatch.setattr(vs_commit, "cold_solve", lambda src, args: seen.append((src, args)) or 1.0)
     monkeypatch.setattr(vs_commit, "write_result", lambda name, payload: tmp_path / name)
     assert vs_commit.main(["--ref", "HEAD", "--rounds", "2", "--", "--res", "5x5x8"]) == 0
-    assert seen[0] == seen[2] == vs_commit.ROOT and seen[1] == seen[3] != vs_commit.ROOT
-    assert len(seen) == 4
+    src = [s for s, _ in seen]
+    assert src[0] == src[2] == vs_commit.ROOT and src[1] == src[3] != vs_commit.ROOT
+    assert len(seen) == 4 and all(a == ["--res", "5x5x8"] for _, a in seen)
+    # --ref-args: the reference side runs its own arguments, this side those after --
+    seen.clear()
+    argv = ["--ref", "HEAD", "--rounds", "1", "--ref-args=--res 7x7x8", "--", "--res", "9x9x8"]
+    assert vs_commit.main(argv) == 0
+    assert seen == [(vs_commit.ROOT, ["--res", "9x9x8"]), (seen[1][0], ["--res", "7x7x8"])]
