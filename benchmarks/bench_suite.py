@@ -68,6 +68,10 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "tol 1e-6": ([], {"tol": 1e-6}, {}),
     "tol 1e-4": ([], {"tol": 1e-4}, {}),
     "tol 1e-3": ([], {"tol": 1e-3}, {}),
+    # finer grids that keep the default robot's 3-node rows (σ/h ≤ 0.537: h ≥ 0.0745 m)
+    "23x23x40 extent 0.825": ([], {"res": (23, 23, 40), "extent": 0.825}, {}),
+    "21x21x48": ([], {"res": (21, 21, 48)}, {}),
+    "23x23x48 extent 0.825": ([], {"res": (23, 23, 48), "extent": 0.825}, {}),
 }
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),
