@@ -15,8 +15,9 @@ pytree):
   greedy, the next improvement's residual is then about ``γ tol ‖T V‖∞ / 2`` (up to the tie rule
   and float32 rounding: 5.2e-6 relative at tol = 1e-5 at the default grid) and the solve stops
   there. At the default ``tol = 1e-4`` the default grid's policy goes stable with the residual
-  already below it (4.0e-5), so that evaluation is not needed. (Evaluating it to the classical bound instead took 34 sweeps where 10 do at the
-  default grid, and left the residual 10x below the tolerance the solve asks for.)
+  already below it (4.0e-5), so that evaluation is not needed. (Evaluating it to the classical
+  bound instead took 34 sweeps where 10 do at the default grid, and left the residual 10x below
+  the tolerance the solve asks for.)
 
 Stops when the policy is stable and the relative residual ``‖T V − V‖∞ / max(1, ‖T V‖∞)`` is
 below ``tol``. ``m = 0`` is value iteration.
@@ -317,8 +318,7 @@ def solve(
             a coarser solution prolonged by :func:`gpijax.multilevel.prolong`; default the
             state cost ℓ_s (a lower bound of V*: every cost is non-negative; measured at
             21x21x40, 12 improvements from it against 15 from zero). The loop starts from it:
-            the first improvement is
-            ``T V0`` and the stopping rule is unchanged.
+            the first improvement is ``T V0`` and the stopping rule is unchanged.
         initial_policy: warm start ``(T, NX, NY, NTH)`` control indices (``Solution.policy``'s
             layout; ``-1`` for none, the default everywhere): the first improvement keeps these
             actions where they tie the minimum and counts its changes against them.
