@@ -96,8 +96,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenario")
     ap.add_argument("controller", choices=("gpi", "cec"))
-    ap.add_argument("first", type=int, nargs="?", default=10_000)
-    ap.add_argument("last", type=int, nargs="?", default=11_000)
+    ap.add_argument("first", type=int, nargs="?", default=10_000, help="first seed (10000)")
+    ap.add_argument(
+        "last",
+        type=int,
+        nargs="?",
+        default=11_000,
+        help="one past the last seed (11000): seeds FIRST..LAST-1 run; the JSON's 'seeds' is [FIRST, LAST-1]",
+    )
     ap.add_argument("--set", action="append", default=[], metavar="K=V", help="one setting")
     ap.add_argument("--out", help="append the JSON line to this file")
     args = ap.parse_args(argv)
