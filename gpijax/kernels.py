@@ -56,14 +56,20 @@ from .transitions import AxisSpec, axis_rows
 TIE_RTOL = 1e-6  # gap, relative to max(|Q|, ‖V‖∞), below which two controls count as tied
 LANES = 8  # ω is padded to a multiple of this (one AVX2 register of float32)
 V_BLOCK = 12  # controls v unrolled per block of the improvement body
+# bands of at most this many taps are stored taps-major, (D, n + 1); wider ones positions-major,
+# (n + 1, D). Measured on the improvement (2 CPU devices): taps-major 0.24 s against 0.36 s at
+# 21x21x40 with 6 taps, but 1.13 s against 0.35 s with 10 taps (21x21x40 at ±0.7 m), 3.4 s against
+# 1.07 s at 31x31x60 and 8.0 s against 3.0 s at 41x41x80 (10 taps, ±1 m): XLA fuses the two
+# layouts differently.
+TAPS_MAJOR_MAX = 6
 
 
 class BandRows(NamedTuple):
     """Shift-structured rows of one bounded axis for every (t, θ, v)."""
 
     shift: np.ndarray  # (T, NTH, NV) int32: o = ceil(δ / h)
-    band: np.ndarray  # (T, NTH, NV, D, n + 1) float32: rows of positions p = 0..n as a band
-    # (taps-major: each tap's weights are one contiguous vector, read inside the band's loop)
+    band: np.ndarray  # (T, NTH, NV, D, n + 1) float32 (taps-major, D ≤ TAPS_MAJOR_MAX: each
+    # tap's weights one contiguous vector) or (T, NTH, NV, n + 1, D): rows of positions p = 0..n
     rows: np.ndarray  # (T, NTH, NV, n, 1 + K) float32: each node's first index, then K weights
 
 
@@ -93,10 +99,12 @@ class KernelShape:
     y_dmin: int
     x_reach: int  # most |o| + 1 along x
     y_reach: int
+    x_taps_major: bool = True  # the layout of each axis's band (TAPS_MAJOR_MAX)
+    y_taps_major: bool = True
     v_block: int = V_BLOCK
 
 
-def _bounded_rows(disp: np.ndarray, ax: AxisSpec) -> tuple[BandRows, int, int]:
+def _bounded_rows(disp: np.ndarray, ax: AxisSpec) -> tuple[BandRows, int, int, int]:
     """Rows of a bounded axis for displacements ``disp`` (node-independent), in float64."""
     n, h = ax.n, ax.h
     s = disp / h
@@ -117,10 +125,12 @@ def _bounded_rows(disp: np.ndarray, ax: AxisSpec) -> tuple[BandRows, int, int]:
     reach = int(np.max(np.abs(o))) + 1
     rows = BandRows(
         shift=o.astype(np.int32),
-        band=np.ascontiguousarray(np.swapaxes(band, -1, -2), np.float32),
+        band=np.ascontiguousarray(
+            np.swapaxes(band, -1, -2) if dmax - dmin + 1 <= TAPS_MAJOR_MAX else band, np.float32
+        ),
         rows=np.concatenate([idx[..., :1], w], axis=-1).astype(np.float32),
     )
-    return rows, dmin, reach
+    return rows, dmin, dmax, reach
 
 
 def _periodic_band(disp: np.ndarray, ax: AxisSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -175,8 +185,8 @@ def kernel_data(mdp: DiscreteMDP) -> tuple[KernelData, KernelShape]:
     nv, nw = len(mdp.v), len(mdp.w)
     nwp = -(-nw // LANES) * LANES
     dx, dy, dth = displacements(mdp)
-    xr, x_dmin, x_reach = _bounded_rows(dx, mdp.axes[0])
-    yr, y_dmin, y_reach = _bounded_rows(dy, mdp.axes[1])
+    xr, x_dmin, x_dmax, x_reach = _bounded_rows(dx, mdp.axes[0])
+    yr, y_dmin, y_dmax, y_reach = _bounded_rows(dy, mdp.axes[1])
     base, band = _periodic_band(dth, mdp.axes[2])
     th_band = np.zeros((g.period, nwp, band.shape[-1]), np.float32)
     th_band[:, :nw] = band
@@ -202,6 +212,8 @@ def kernel_data(mdp: DiscreteMDP) -> tuple[KernelData, KernelShape]:
         y_dmin=y_dmin,
         x_reach=x_reach,
         y_reach=y_reach,
+        x_taps_major=x_dmax - x_dmin + 1 <= TAPS_MAJOR_MAX,
+        y_taps_major=y_dmax - y_dmin + 1 <= TAPS_MAJOR_MAX,
     )
     return data, shape
 
@@ -231,12 +243,12 @@ def _theta_planes(V3, base, th, band):
     return jnp.einsum("dxy,wd->xyw", planes, band)
 
 
-def _axis_step(a, band, shift, axis: int, n: int, dmin: int, reach: int):
+def _axis_step(a, band, shift, axis: int, n: int, dmin: int, reach: int, taps_major: bool):
     """One bounded-axis step of a block ``a`` (axis ``axis`` of length n): band, ends, shift."""
     import jax.numpy as jnp
     from jax import lax
 
-    D = band.shape[-2]
+    D = band.shape[-2] if taps_major else band.shape[-1]
     lo = max(0, -dmin)
     hi = max(0, D + dmin)  # so that the slices cover p + d + dmin for p = 0..n, d < D
     pads = [(0, 0)] * a.ndim
@@ -247,7 +259,8 @@ def _axis_step(a, band, shift, axis: int, n: int, dmin: int, reach: int):
     F = 0.0
     for d in range(D):
         start = d + dmin + lo
-        F = F + band[d].reshape(wshape) * lax.slice_in_dim(ap, start, start + n + 1, axis=axis)
+        w = band[d] if taps_major else band[:, d]
+        F = F + w.reshape(wshape) * lax.slice_in_dim(ap, start, start + n + 1, axis=axis)
     reps = [1] * a.ndim
     reps[axis] = reach
     first = lax.slice_in_dim(F, 0, 1, axis=axis)
@@ -276,8 +289,8 @@ def _improve_pair(pair, V3, data: KernelData, shape: KernelShape, tie_abs):
         val, arg, q_old = carry
         for j in range(n_v):
             v = v0 + j
-            b = _axis_step(a, yband[v], yshift[v], 1, s.ny, s.y_dmin, s.y_reach)
-            c = _axis_step(b, xband[v], xshift[v], 0, s.nx, s.x_dmin, s.x_reach)
+            b = _axis_step(a, yband[v], yshift[v], 1, s.ny, s.y_dmin, s.y_reach, s.y_taps_major)
+            c = _axis_step(b, xband[v], xshift[v], 0, s.nx, s.x_dmin, s.x_reach, s.x_taps_major)
             q = s.gamma * c + data.lu[v]
             better = q < val
             val = jnp.where(better, q, val)

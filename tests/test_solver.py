@@ -78,6 +78,35 @@ def test_improvement_kernel_equals_table_backup(tiny_scenario, heading):
     np.testing.assert_allclose(q_at, Q.min(-1), rtol=2e-6)
 
 
+def test_wide_bands_are_stored_positions_major_and_back_up_exactly():
+    """Rows of 5+ nodes (a band wider than TAPS_MAJOR_MAX taps) take the other layout: the
+    improvement still equals the table backup."""
+    from gpijax.kernels import TAPS_MAJOR_MAX, kernel_data
+    from gpijax.scenario import load_scenario
+
+    noisy = load_scenario(
+        overrides=[
+            'reference.kind="circle"',
+            "reference.radius=1.5",
+            "reference.period_s=4.0",
+            "robot.noise_std=[0.3, 0.3, 0.01]",
+        ]
+    )
+    settings = SolverSettings(**TINY)
+    arr = mdp_arrays(noisy, settings)
+    mdp = arr["mdp"]
+    data, shape = kernel_data(mdp)
+    assert not shape.x_taps_major and data.x.band.shape[-1] > TAPS_MAJOR_MAX
+    rng = np.random.default_rng(1)
+    V = rng.uniform(0, 100, size=mdp.grid.shape).astype(np.float32)
+    TV, _ = improve_once(mdp, V)
+    Q = arr["stage_cost"] + mdp.gamma * np.sum(
+        arr["prob"] * V.reshape(-1)[arr["next_index"]], axis=-1
+    )
+    T, S = mdp.grid.period, mdp.grid.states_per_slice
+    np.testing.assert_allclose(TV.reshape(T, S), Q.min(-1), rtol=2e-6)
+
+
 def test_value_iteration_is_m_zero(tiny_scenario):
     a = solve(
         tiny_scenario,
