@@ -104,8 +104,9 @@ class KernelShape:
     v_block: int = V_BLOCK
 
 
-def _bounded_rows(disp: np.ndarray, ax: AxisSpec) -> tuple[BandRows, int, int, int]:
-    """Rows of a bounded axis for displacements ``disp`` (node-independent), in float64."""
+def _bounded_rows(disp: np.ndarray, ax: AxisSpec) -> tuple[BandRows, int, int, bool]:
+    """Rows of a bounded axis for displacements ``disp`` (node-independent), in float64:
+    ``(rows, dmin, reach, taps_major)``, the last the band's layout (:data:`TAPS_MAJOR_MAX`)."""
     n, h = ax.n, ax.h
     s = disp / h
     o = np.ceil(s)
@@ -123,14 +124,13 @@ def _bounded_rows(disp: np.ndarray, ax: AxisSpec) -> tuple[BandRows, int, int, i
     # bounded rows are K consecutive nodes from idx[..., 0] (the stencil is shifted inside)
     assert np.array_equal(idx, idx[..., :1] + np.arange(idx.shape[-1]))
     reach = int(np.max(np.abs(o))) + 1
+    taps_major = dmax - dmin + 1 <= TAPS_MAJOR_MAX
     rows = BandRows(
         shift=o.astype(np.int32),
-        band=np.ascontiguousarray(
-            np.swapaxes(band, -1, -2) if dmax - dmin + 1 <= TAPS_MAJOR_MAX else band, np.float32
-        ),
+        band=np.ascontiguousarray(np.swapaxes(band, -1, -2) if taps_major else band, np.float32),
         rows=np.concatenate([idx[..., :1], w], axis=-1).astype(np.float32),
     )
-    return rows, dmin, dmax, reach
+    return rows, dmin, reach, taps_major
 
 
 def _periodic_band(disp: np.ndarray, ax: AxisSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -185,8 +185,8 @@ def kernel_data(mdp: DiscreteMDP) -> tuple[KernelData, KernelShape]:
     nv, nw = len(mdp.v), len(mdp.w)
     nwp = -(-nw // LANES) * LANES
     dx, dy, dth = displacements(mdp)
-    xr, x_dmin, x_dmax, x_reach = _bounded_rows(dx, mdp.axes[0])
-    yr, y_dmin, y_dmax, y_reach = _bounded_rows(dy, mdp.axes[1])
+    xr, x_dmin, x_reach, x_taps_major = _bounded_rows(dx, mdp.axes[0])
+    yr, y_dmin, y_reach, y_taps_major = _bounded_rows(dy, mdp.axes[1])
     base, band = _periodic_band(dth, mdp.axes[2])
     th_band = np.zeros((g.period, nwp, band.shape[-1]), np.float32)
     th_band[:, :nw] = band
@@ -212,8 +212,8 @@ def kernel_data(mdp: DiscreteMDP) -> tuple[KernelData, KernelShape]:
         y_dmin=y_dmin,
         x_reach=x_reach,
         y_reach=y_reach,
-        x_taps_major=x_dmax - x_dmin + 1 <= TAPS_MAJOR_MAX,
-        y_taps_major=y_dmax - y_dmin + 1 <= TAPS_MAJOR_MAX,
+        x_taps_major=x_taps_major,
+        y_taps_major=y_taps_major,
     )
     return data, shape
 
