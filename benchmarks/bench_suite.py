@@ -72,6 +72,8 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "23x23x40 extent 0.825": ([], {"res": (23, 23, 40), "extent": 0.825}, {}),
     "21x21x48": ([], {"res": (21, 21, 48)}, {}),
     "23x23x48 extent 0.825": ([], {"res": (23, 23, 48), "extent": 0.825}, {}),
+    "policy_tol 0 (stable policy, before 2026-12-23)": ([], {"policy_tol": 0.0}, {}),
+    "31x31x60": ([], {"res": (31, 31, 60)}, {}),
 }
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),

@@ -109,6 +109,8 @@ class PolicyTable:
             if isinstance(d, dict) and "transition" in d:
                 # files written before heading_transition existed used one model on every axis
                 d.setdefault("heading_transition", d["transition"])
+            if isinstance(d, dict):  # files written before policy_tol stopped on a stable policy
+                d.setdefault("policy_tol", 0.0)
             return SolverSettings(
                 **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
             )

@@ -91,9 +91,14 @@ class SolverSettings:
             ``"gaussian"`` density sampled at the nodes rounds every heading change to the nearest
             node.
         eval_sweeps: policy-evaluation sweeps m per improvement (0 = value iteration).
-        tol: stop when the policy is stable and the sup-norm Bellman residual ``‖T V - V‖∞``,
-            relative to ``max(1, ‖T V‖∞)``, is below this (scale-free: values reach
-            ``obstacle_cost / (1 - γ)``, where float32 resolves about 1e-7 relative).
+        tol: stop when the sup-norm Bellman residual ``‖T V - V‖∞``, relative to
+            ``max(1, ‖T V‖∞)``, is below this (scale-free: values reach
+            ``obstacle_cost / (1 - γ)``, where float32 resolves about 1e-7 relative) and the
+            policy is stable up to ``policy_tol``.
+        policy_tol: ... and the last improvement changed at most this share of the actions
+            (0: none). Near-tied actions can keep swapping while the value settles far below
+            ``tol`` (measured at 31x31x60: 68 actions of 5.8 M over 12 improvements after the
+            residual had reached it).
         max_iter: maximum number of improvements.
         obstacle_cost: stage cost of a node whose position lies outside the free space.
         obstacle_margin: nodes closer than this to an obstacle edge (m) also get ``obstacle_cost``
@@ -128,6 +133,13 @@ class SolverSettings:
         lo_open=True,
         hi_open=True,
         note=" (a relative residual)",
+    )
+    policy_tol: float = number(
+        1e-4,
+        "share of changed actions below which the policy counts as stable",
+        lo=0.0,
+        hi=1.0,
+        hi_open=True,
     )
     max_iter: int = integer(60, "maximum improvements", lo=1, limit=MAX_ITER)
     obstacle_cost: float = number(1000.0, "stage cost of a node outside the free space", lo=0.0)

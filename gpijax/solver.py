@@ -19,8 +19,13 @@ pytree):
   bound instead took 34 sweeps where 10 do at the default grid, and left the residual 10x below
   the tolerance the solve asks for.)
 
-Stops when the policy is stable and the relative residual ``‖T V − V‖∞ / max(1, ‖T V‖∞)`` is
-below ``tol``. ``m = 0`` is value iteration.
+Stops when the relative residual ``‖T V − V‖∞ / max(1, ‖T V‖∞)`` is below ``tol`` and the last
+improvement changed at most a share ``policy_tol`` of the actions (default 1e-4; 0 asks for a
+policy that no longer changes at all). The share exists because near-tied actions of a few states
+can keep swapping long after the value meets the tolerance: at 31x31x60, 12 of 21 improvements
+changed 68 actions of 5.8 M in all while the residual fell from 8.6e-5 to 1.9e-6; stopping at the
+first improvement below ``tol`` gives values within 9.6e-5 of ‖V‖∞ of the policy-stable solve's.
+``m = 0`` is value iteration.
 
 **Compilation.** The jitted programs go to JAX's persistent compilation cache
 (:mod:`gpijax.compile_cache`), so a later process solving a problem of the same sizes loads
@@ -235,7 +240,7 @@ class _Iteration:
             "changed": changed,
             "improve_s": t_imp,
         }
-        self.converged = changed == 0.0 and rel < st.tol
+        self.converged = changed <= st.policy_tol and rel < st.tol
         sweeps = 0 if self.converged else (st.eval_sweeps if changed > 0.0 else self.final_sweeps)
         if sweeps > 0:
             if changed > 0.0:

@@ -51,6 +51,21 @@ def test_settings_of_a_file_from_before_heading_transition(solved, tmp_path, cop
     assert SMALL.heading_transition == "interp"  # today's default, which it must not take
 
 
+def test_settings_of_a_file_from_before_policy_tol(solved, tmp_path, copy_and_edit):
+    """A file written before ``policy_tol`` existed was solved to a policy that no longer
+    changed, and its settings read back with ``policy_tol = 0`` (not today's default)."""
+    import json
+
+    def edit(f):
+        d = json.loads(f.attrs["settings_json"])
+        d.pop("policy_tol")
+        f.attrs["settings_json"] = json.dumps(d)
+
+    p = copy_and_edit(solved[2], tmp_path / "old.h5", edit)
+    assert load_policy(p).settings.policy_tol == 0.0
+    assert SMALL.policy_tol > 0.0  # today's default, which it must not take
+
+
 def test_missing_dataset(solved, tmp_path, copy_and_edit):
     p = copy_and_edit(solved[2], tmp_path / "m.h5", lambda f: f.__delitem__("value"))
     with pytest.raises(PolicyFileError, match="missing dataset /value"):

@@ -141,6 +141,27 @@ def test_a_cold_solve_starts_from_the_state_cost(tiny_scenario):
     assert np.all(ls >= 0) and np.all(cold.value >= ls - 1e-6 * scale)  # ℓ_s ≤ V*
 
 
+def test_the_solve_stops_at_the_first_improvement_that_meets_both_tolerances(tiny_scenario):
+    """``tol`` bounds the residual and ``policy_tol`` the share of changed actions: the solve
+    stops at the first improvement meeting both, and with ``policy_tol = 0`` only on a policy that
+    no longer changes, at a value within the residual bound of the other's."""
+    loose = SolverSettings(**{**TINY, "tol": 1e-3, "policy_tol": 0.05})
+    strict = SolverSettings(**{**TINY, "tol": 1e-3, "policy_tol": 0.0})
+
+    def met(h, st):
+        return h["relative_residual"] < st.tol and h["changed"] <= st.policy_tol
+
+    a, b = solve(tiny_scenario, loose), solve(tiny_scenario, strict)
+    assert a.converged and b.converged
+    for sol, st in ((a, loose), (b, strict)):
+        assert met(sol.history[-1], st) and not any(met(h, st) for h in sol.history[:-1])
+    assert b.history[-1]["changed"] == 0.0
+    assert 0.0 < a.history[-1]["changed"] and len(a.history) < len(b.history)  # here: 4 and 5
+    gamma, scale = a.mdp.gamma, np.abs(b.value).max()
+    bound = 2 * gamma / (1 - gamma) * loose.tol * scale
+    np.testing.assert_allclose(a.value, b.value, rtol=0, atol=bound)
+
+
 def test_obstacle_nodes_get_the_prohibitive_cost():
     from gpijax.scenario import Scenario
 
