@@ -14,8 +14,8 @@ pytree):
   until a sweep moves V by less than ``tol · ‖T V‖∞ / 2`` (up to ``FINAL_SWEEPS``): while it stays
   greedy, the next improvement's residual is then about ``γ tol ‖T V‖∞ / 2`` (up to the tie rule
   and float32 rounding: 5.2e-6 relative at tol = 1e-5 at the default grid) and the solve stops
-  there. At the default ``tol = 1e-4`` the default grid's policy goes stable with the residual
-  already below it (4.0e-5), so that evaluation is not needed. (Evaluating it to the classical
+  there. At the default ``tol = 1e-4`` the default grid's residual falls below it (7.4e-5) at the
+  improvement that changes its last action, so that evaluation is not needed. (Evaluating it to the classical
   bound instead took 34 sweeps where 10 do at the default grid, and left the residual 10x below
   the tolerance the solve asks for.)
 
