@@ -78,6 +78,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),
     "contact probability 1e-5": ([], {"contact_probability": 1e-5}),
+    "pose cost 2": ([], {"pose_weight": 2.0}),
     "pose cost 10": ([], {"pose_weight": 10.0}),
     "pose cost 30": ([], {"pose_weight": 30.0}),
     "pose cost 100": ([], {"pose_weight": 100.0}),
