@@ -26,22 +26,7 @@ import sys
 import numpy as np
 
 from benchmarks.common import table, write_result
-
-SCENARIOS = (
-    "default",
-    "circle-offset",
-    "lissajous-3obs",
-    "rounded-rect",
-    "facing-away",
-    "far-start",
-    "narrow-passage",
-    "disc-between",
-    "corner-start",
-    "agile-noisy",
-    "slippery-slow",
-    "warehouse-aisle",
-    "room-table",
-)
+from gpijax.scenarios import SUITE
 
 
 def episode_costs(scenario, result) -> dict:
@@ -93,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     if len(seeds) < 1:
         ap.error(f"--seeds: LAST ({seeds.stop}) must be above FIRST ({seeds.start})")
     rows = []
-    for name in opts.scenarios or SCENARIOS:
+    for name in opts.scenarios or SUITE:
         rows += objective_rows(name, seeds)
         g, c = rows[-2], rows[-1]
         print(
