@@ -106,10 +106,11 @@ class PolicyTable:
 
         try:
             d = json.loads(self.attrs["settings_json"])
-            if isinstance(d, dict) and "transition" in d:
-                # files written before heading_transition existed used one model on every axis
-                d.setdefault("heading_transition", d["transition"])
-            if isinstance(d, dict):  # files written before policy_tol stopped on a stable policy
+            if isinstance(d, dict):
+                if "transition" in d:
+                    # files written before heading_transition used one model on every axis
+                    d.setdefault("heading_transition", d["transition"])
+                # files written before policy_tol stopped on a policy that no longer changed
                 d.setdefault("policy_tol", 0.0)
             return SolverSettings(
                 **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}

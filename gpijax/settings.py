@@ -95,8 +95,8 @@ class SolverSettings:
             ``max(1, ‖T V‖∞)``, is below this (scale-free: values reach
             ``obstacle_cost / (1 - γ)``, where float32 resolves about 1e-7 relative) and the
             policy is stable up to ``policy_tol``.
-        policy_tol: ... and the last improvement changed at most this share of the actions
-            (0: none). Near-tied actions can keep swapping while the value settles far below
+        policy_tol: the largest share of the actions the last improvement may change for the
+            solve to stop (0: none may change). Near-tied actions can keep swapping while the value settles far below
             ``tol`` (measured at 31x31x60: 68 actions of 5.8 M over 12 improvements after the
             residual had reached it).
         max_iter: maximum number of improvements.
@@ -136,7 +136,7 @@ class SolverSettings:
     )
     policy_tol: float = number(
         1e-4,
-        "share of changed actions below which the policy counts as stable",
+        "largest share of actions the last improvement may change for the solve to stop",
         lo=0.0,
         hi=1.0,
         hi_open=True,
