@@ -17,7 +17,7 @@ from .scenario_toml import to_dict
 if TYPE_CHECKING:
     from .settings import SolverSettings
 
-SOLVER_VERSION = "mpi-5"  # bump when the numerics of a solve change (5: policy_tol stopping rule)
+SOLVER_VERSION = "mpi-6"  # bump when the numerics of a solve change (6: time-ordered sweeps)
 
 __all__ = ["SOLVER_VERSION", "content_hash", "scenario_hash"]
 

@@ -359,6 +359,58 @@ def improve_block(data: KernelData, Vnext, old, shape: KernelShape, tie_abs=TIE_
     return m.reshape(grid) + data.ls, best.reshape(grid)
 
 
+def improve_block_ordered(data: KernelData, halo, last, old, shape: KernelShape, tie_abs=TIE_RTOL):
+    """Time-ordered (Gauss-Seidel) improvement of a block: ``(W, greedy policy)``.
+
+    The slices are swept backwards, ``t = Tb − 1, …, 0``, and each reads the value just
+    computed for its successor: ``W_t = min_u ℓ(t, ·, u) + γ P_u W_{t+1}``. Slice ``last`` (the
+    block's last real slice) reads ``halo`` instead, its successor's value before the sweep (the
+    next block's first slice, or slice 0). Along the cyclic time axis the chain ``t → t + 1`` is
+    the only coupling, so one sweep carries the halo's information through the whole block: the
+    error of ``W`` is at most ``γ^(Tb − t)`` times the halo's at slice t, against ``γ`` for the
+    simultaneous update :func:`improve_block`. Every slice but ``last`` is then exactly the
+    backup of its successor in ``W``; ``last`` is off by at most ``γ ‖W_succ − halo‖∞``.
+
+    Args:
+        data: the block's :class:`KernelData` (leading axis Tb).
+        halo: ``(NTH, NX, NY)`` the value slice ``last`` reads.
+        last: index of the block's last real slice (slices after it are padding).
+        old: previous policy ``(Tb, NTH, NX, NY)`` (``-1`` for none), kept where it ties.
+        shape: static sizes.
+        tie_abs: absolute tie threshold, as for :func:`improve_block`.
+    """
+    import jax.numpy as jnp
+    from jax import lax
+
+    th = jnp.arange(shape.nth)
+
+    def backup(carry, xs):
+        i, base, band, xband, xshift, yband, yshift, ls, old_t = xs
+        vnext = jnp.where(i == last, halo, carry)
+        V3 = _tiled(vnext[None])
+        sl = data._replace(th_base=base[None], th_band=band[None])
+        zero = jnp.zeros_like(th)
+        pairs = (zero, th, xband, xshift, yband, yshift, old_t)
+        m, best = lax.map(lambda p: _improve_pair(p, V3, sl, shape, tie_abs), pairs)
+        W = m + ls
+        return W, (W, best)
+
+    Tb = old.shape[0]
+    xs = (
+        jnp.arange(Tb),
+        data.th_base,
+        data.th_band,
+        data.x.band,
+        data.x.shift,
+        data.y.band,
+        data.y.shift,
+        data.ls,
+        old,
+    )
+    _, (W, pol) = lax.scan(backup, halo, xs, reverse=True)
+    return W, pol
+
+
 class EvaluationRows(NamedTuple):
     """A fixed policy's rows of a block of slices, gathered once per evaluation
     (:func:`evaluation_rows`); every sweep then reads them as they are."""
@@ -430,3 +482,21 @@ def evaluate_block(data: KernelData, Vnext, rows: EvaluationRows, shape: KernelS
         lambda args: _evaluate_slice(args, shape),
         (_tiled(Vnext), data.th_base, data.th_band, rows),
     )
+
+
+def evaluate_block_ordered(data: KernelData, halo, last, rows: EvaluationRows, shape: KernelShape):
+    """Time-ordered (Gauss-Seidel) evaluation sweep of a block: slices ``t = Tb − 1, …, 0``,
+    each ``ℓ_π + γ P_π W_{t+1}`` from the value just computed for its successor; slice ``last``
+    reads ``halo`` (as :func:`improve_block_ordered`)."""
+    import jax.numpy as jnp
+    from jax import lax
+
+    def backup(carry, xs):
+        i, base, band, r = xs
+        vnext = jnp.where(i == last, halo, carry)
+        W = _evaluate_slice((_tiled(vnext[None])[0], base, band, r), shape)
+        return W, W
+
+    Tb = data.th_base.shape[0]
+    _, W = lax.scan(backup, halo, (jnp.arange(Tb), data.th_base, data.th_band, rows), reverse=True)
+    return W

@@ -112,6 +112,8 @@ class PolicyTable:
                     d.setdefault("heading_transition", d["transition"])
                 # files written before policy_tol stopped on a policy that no longer changed
                 d.setdefault("policy_tol", 0.0)
+                # files written before the time-ordered sweeps were solved by policy iteration
+                d.setdefault("method", "mpi")
             return SolverSettings(
                 **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
             )

@@ -19,6 +19,8 @@ from .flags import (
 )
 
 TRANSITIONS = ("interp", "gaussian")
+#: How a solve sweeps the cyclic time axis (``SolverSettings.method``, ``--method``).
+METHODS = ("ordered", "mpi")
 #: How :class:`~gpijax.lookup.LookupController` reads a solved policy, and the default of the
 #: library, the CLI (``--lookup``), the demo and the notebooks (defined here once, JAX- and
 #: h5py-free, so the CLI can list them without importing the lookup module).
@@ -90,7 +92,15 @@ class SolverSettings:
             robots is a few hundredths of the node spacing (0.004 rad against 2π/40), where the
             ``"gaussian"`` density sampled at the nodes rounds every heading change to the nearest
             node.
-        eval_sweeps: policy-evaluation sweeps m per improvement (0 = value iteration).
+        method: ``"ordered"`` (default): value iteration whose sweeps run backwards in time, each
+            slice backed up from the value just computed for its successor (Gauss-Seidel along
+            the chain t → t + 1, the only coupling of the time-indexed problem: one sweep
+            contracts the error by about γ^(T / devices) instead of γ; 3 sweeps at 21x21x40
+            against 10 improvements and 43 evaluation sweeps); ``"mpi"``: modified policy
+            iteration with every slice backed up at once (the solver before 2026-12-24),
+            ``eval_sweeps`` evaluation sweeps per improvement.
+        eval_sweeps: policy-evaluation sweeps m per improvement of ``"mpi"`` (0 = value
+            iteration); ``"ordered"`` evaluates nothing apart.
         tol: stop when the sup-norm Bellman residual ``‖T V - V‖∞``, relative to
             ``max(1, ‖T V‖∞)``, is below this (scale-free: values reach
             ``obstacle_cost / (1 - γ)``, where float32 resolves about 1e-7 relative) and the
@@ -119,6 +129,9 @@ class SolverSettings:
     extent: float = number(0.8, "grid half-width E in metres", lo=0.0, lo_open=True)
     transition: str = choice("gaussian", "transition model", TRANSITIONS)
     heading_transition: str = choice("interp", "transition model of the heading axis", TRANSITIONS)
+    method: str = choice(
+        "ordered", "solver: time-ordered sweeps or modified policy iteration", METHODS
+    )
     eval_sweeps: int = integer(
         5,
         "policy-evaluation sweeps per improvement (0: value iteration)",

@@ -22,7 +22,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from .devices import configure_cpu_devices
-from .kernels import TIE_RTOL, KernelShape, evaluate_block, evaluation_rows, improve_block
+from .kernels import (
+    TIE_RTOL,
+    KernelShape,
+    evaluate_block,
+    evaluate_block_ordered,
+    evaluation_rows,
+    improve_block,
+    improve_block_ordered,
+)
 
 configure_cpu_devices()  # before JAX starts its backend (no-op when it already has)
 
@@ -87,6 +95,11 @@ class _TimeBlocks:
         hit = (lax.axis_index("time") == last_dev) & (jnp.arange(Tb) == last_i)
         return jnp.where(hit[:, None, None, None], first, out)
 
+    def last(self):
+        """This device's last real slice (its successor is read through the halo)."""
+        last_dev, last_i = divmod(self.period - 1, self.block)
+        return jnp.where(lax.axis_index("time") == last_dev, last_i, self.block - 1)
+
     def vmax(self, x):
         """``max`` of ``x`` over the real slices of every device."""
         return lax.pmax(jnp.max(jnp.where(self.valid()[:, None, None, None], x, 0.0)), "time")
@@ -107,9 +120,43 @@ def _improve_local(blocks: _TimeBlocks, shape: KernelShape, data, V, policy, tie
     return TV, pol, stats
 
 
-def _evaluate_local(blocks: _TimeBlocks, shape: KernelShape, data, V, policy, max_sweeps, tol):
-    """One device's evaluation loop: ``(V, sweeps, last change)``."""
+def _improve_ordered_local(blocks: _TimeBlocks, shape: KernelShape, data, V, policy, tie):
+    """One device's time-ordered improvement (:func:`~gpijax.kernels.improve_block_ordered`):
+    ``(W, greedy policy, [bound on ‖T W − W‖∞, ‖W‖∞, changed])``.
+
+    Only each block's last real slice read a value that the sweep then changed (its halo), so
+    ``‖T W − W‖∞ ≤ γ max_d ‖W − V‖∞`` over the slices that served as halos: every device's
+    first slice (for one device, slice 0)."""
+    tie_abs = tie * jnp.maximum(1.0, blocks.vmax(jnp.abs(V)))
+    last = blocks.last()
+    halo = lax.dynamic_index_in_dim(blocks.successor(V), last, keepdims=False)
+    W, pol = improve_block_ordered(data, halo, last, policy, shape, tie_abs)
+    valid = blocks.valid()
+    changed = jnp.sum(jnp.where(valid[:, None, None, None], pol != policy, False))
+    moved = jnp.where(valid[0], jnp.max(jnp.abs(W[0] - V[0])), 0.0)
+    stats = jnp.stack(
+        [
+            shape.gamma * lax.pmax(moved, "time"),
+            blocks.vmax(jnp.abs(W)),
+            lax.psum(changed.astype(jnp.float32), "time"),
+        ]
+    )
+    return W, pol, stats
+
+
+def _evaluate_local(
+    blocks: _TimeBlocks, shape: KernelShape, ordered: bool, data, V, policy, max_sweeps, tol
+):
+    """One device's evaluation loop: ``(V, sweeps, last change)``; ``ordered``: each sweep
+    backwards through the block from its halo (:func:`~gpijax.kernels.evaluate_block_ordered`)."""
     rows = evaluation_rows(data, policy, shape)  # loop-invariant: gathered once
+
+    def sweep(Vb):
+        if not ordered:
+            return evaluate_block(data, blocks.successor(Vb), rows, shape)
+        last = blocks.last()
+        halo = lax.dynamic_index_in_dim(blocks.successor(Vb), last, keepdims=False)
+        return evaluate_block_ordered(data, halo, last, rows, shape)
 
     def cond(c):
         n, _, delta = c
@@ -117,7 +164,7 @@ def _evaluate_local(blocks: _TimeBlocks, shape: KernelShape, data, V, policy, ma
 
     def body(c):
         n, Vb, _ = c
-        Vn = evaluate_block(data, blocks.successor(Vb), rows, shape)
+        Vn = sweep(Vb)
         return n + 1, Vn, blocks.vmax(jnp.abs(Vn - Vb))
 
     n, Vb, delta = lax.while_loop(cond, body, (0, V, jnp.float32(jnp.inf)))
@@ -140,8 +187,16 @@ class Operators:
         self.value_sharding = NamedSharding(self.mesh, _TIME)
         local = functools.partial(_improve_local, blocks, shape)
         self._improve = self._sharded(local, scalars=1, out_specs=(_TIME, _TIME, P()))
-        local = functools.partial(_evaluate_local, blocks, shape)
-        self._evaluate = self._sharded(local, scalars=2, out_specs=(_TIME, P(), P()))
+        local = functools.partial(_improve_ordered_local, blocks, shape)
+        self._improve_ordered = self._sharded(local, scalars=1, out_specs=(_TIME, _TIME, P()))
+        self._evaluate, self._evaluate_ordered = (
+            self._sharded(
+                functools.partial(_evaluate_local, blocks, shape, ordered),
+                scalars=2,
+                out_specs=(_TIME, P(), P()),
+            )
+            for ordered in (False, True)
+        )
 
     def _data_spec(self, data):
         """The partition specs of :class:`~gpijax.kernels.KernelData`: along time, ``lu`` replicated."""
@@ -196,9 +251,16 @@ class Operators:
         kept where its value is within ``tie · max(1, ‖V‖∞)`` of the minimum."""
         return self._improve(data, V, policy, jnp.float32(tie))
 
-    def evaluate(self, data, V, policy, max_sweeps: int, tol: float):
-        """Up to ``max_sweeps`` sweeps of ``V ← ℓ_π + γ P_π V``; stop when one moves V < tol."""
-        return self._evaluate(data, V, policy, jnp.int32(max_sweeps), jnp.float32(tol))
+    def improve_ordered(self, data, V, policy, tie: float = TIE_RTOL):
+        """``(W, greedy policy, [bound on ‖T W − W‖∞, ‖W‖∞, changed count])``: one
+        time-ordered sweep, each block backwards from its halo."""
+        return self._improve_ordered(data, V, policy, jnp.float32(tie))
+
+    def evaluate(self, data, V, policy, max_sweeps: int, tol: float, ordered: bool = False):
+        """Up to ``max_sweeps`` sweeps of ``V ← ℓ_π + γ P_π V``; stop when one moves V < tol
+        (``ordered``: each sweep backwards in time through every block, from its halo)."""
+        run = self._evaluate_ordered if ordered else self._evaluate
+        return run(data, V, policy, jnp.int32(max_sweeps), jnp.float32(tol))
 
 
 @functools.lru_cache(maxsize=16)

@@ -212,6 +212,7 @@ class _Iteration:
         self.policy = self.ops.put_values(np.full(inner, -1, np.int32) if pol0 is None else pol0)
         del host_data
         self.settings, self.gamma, self.n_states = settings, mdp.gamma, g.n_states
+        self.ordered = settings.method == "ordered"
         self.final_sweeps = FINAL_SWEEPS if settings.eval_sweeps > 0 else 0
         self.converged = False
 
@@ -225,7 +226,8 @@ class _Iteration:
         # near-equal controls as V settled and held off the stable-policy test (measured at
         # 41x41x80: 35 improvements instead of 22). A looser tie (the tolerance itself) stalls
         # the residual at the tolerance: kept actions then cost up to the tie gap.
-        TV, new_policy, stats = self.ops.improve(self.data, self.V, self.policy, TIE_RTOL)
+        improve = self.ops.improve_ordered if self.ordered else self.ops.improve
+        TV, new_policy, stats = improve(self.data, self.V, self.policy, TIE_RTOL)
         residual, norm, n_changed = (float(x) for x in np.asarray(stats))
         t_imp = time.perf_counter() - t0
         scale = max(1.0, norm)
@@ -249,7 +251,7 @@ class _Iteration:
                 eval_tol = 0.5 * st.tol * scale
             t1 = time.perf_counter()
             self.V, n_sw, delta = self.ops.evaluate(
-                self.data, self.V, self.policy, sweeps, eval_tol
+                self.data, self.V, self.policy, sweeps, eval_tol, self.ordered
             )
             n_sw, delta = int(n_sw), float(delta)
             rec.update(eval_sweeps=n_sw, eval_delta=delta, evaluate_s=time.perf_counter() - t1)

@@ -50,11 +50,20 @@ def exact_policy_iteration(nxt, prob, cost, gamma, iters=100):
 
 
 @pytest.mark.parametrize(
-    "transition, heading",
-    [("interp", "interp"), ("gaussian", "gaussian"), ("gaussian", "interp")],
+    "transition, heading, method",
+    [
+        ("interp", "interp", "ordered"),
+        ("gaussian", "gaussian", "ordered"),
+        ("gaussian", "interp", "ordered"),
+        ("gaussian", "interp", "mpi"),
+    ],
 )
-def test_matches_exact_policy_iteration(tiny_scenario, transition, heading, assert_matches_exact):
-    settings = SolverSettings(transition=transition, heading_transition=heading, **TINY)
+def test_matches_exact_policy_iteration(
+    tiny_scenario, transition, heading, method, assert_matches_exact
+):
+    settings = SolverSettings(
+        transition=transition, heading_transition=heading, method=method, **TINY
+    )
     arr = mdp_arrays(tiny_scenario, settings)
     exact = exact_policy_iteration(arr["next_index"], arr["prob"], arr["stage_cost"], arr["gamma"])
     assert_matches_exact(solve(tiny_scenario, settings), *exact)
@@ -76,6 +85,76 @@ def test_improvement_kernel_equals_table_backup(tiny_scenario, heading):
     np.testing.assert_allclose(TV.reshape(T, S), Q.min(-1), rtol=2e-6)
     q_at = np.take_along_axis(Q, np.asarray(pol).reshape(T, S, 1), axis=-1)[..., 0]
     np.testing.assert_allclose(q_at, Q.min(-1), rtol=2e-6)
+
+
+def _backward_backup(arr, V, policy=None):
+    """The time-ordered sweep written out in NumPy: t = T − 1, …, 0, each slice backed up from
+    the value just computed for t + 1 (slice T − 1 from the old slice 0); greedy over the
+    controls, or under ``policy`` (T, S)."""
+    T, S, U, _ = arr["next_index"].shape
+    W = np.array(V.reshape(T, S), dtype=float)
+    for t in range(T - 1, -1, -1):
+        nxt = W.reshape(-1)[arr["next_index"][t]]  # only slice t + 1 (mod T) is read
+        Q = arr["stage_cost"][t] + arr["gamma"] * np.sum(arr["prob"][t] * nxt, axis=-1)
+        W[t] = Q.min(-1) if policy is None else Q[np.arange(S), policy[t]]
+    return W
+
+
+def _operators(mdp):
+    from gpijax.kernels import kernel_data
+    from gpijax.sharding import operators
+
+    data, shape = kernel_data(mdp)
+    ops = operators(shape, mdp.grid.period, 1)
+    return ops, ops.put(data)
+
+
+def _inner(a):
+    return np.ascontiguousarray(np.transpose(a, (0, 3, 1, 2)))
+
+
+def _outer(a):
+    return np.transpose(np.asarray(a), (0, 2, 3, 1))
+
+
+def test_the_ordered_sweep_is_the_backward_table_backup(tiny_scenario):
+    """One time-ordered improvement (one device) equals the backward Gauss-Seidel backup from
+    the NumPy tables, and its policy is greedy there; its residual bound holds."""
+    settings = SolverSettings(**TINY)
+    arr = mdp_arrays(tiny_scenario, settings)
+    mdp = arr["mdp"]
+    T, S = mdp.grid.period, mdp.grid.states_per_slice
+    V = np.random.default_rng(2).uniform(0, 100, size=mdp.grid.shape).astype(np.float32)
+    ops, data = _operators(mdp)
+    old = np.full(V.shape, -1, np.int32)
+    W, pol, stats = ops.improve_ordered(data, _inner(V), _inner(old))
+    W, pol = _outer(W), _outer(pol)
+    want = _backward_backup(arr, V)
+    np.testing.assert_allclose(W.reshape(T, S), want, rtol=2e-6)
+    # greedy: its actions back W up to the minimum (slice T - 1 read the old slice 0)
+    np.testing.assert_allclose(_backward_backup(arr, V, pol.reshape(T, S)), want, rtol=2e-6)
+    # every slice but the last is exactly its successor's backup in W: ‖T W − W‖∞ ≤ γ ‖ΔW_0‖∞
+    TW, _ = improve_once(mdp, W)
+    bound = float(np.asarray(stats)[0])
+    assert bound == pytest.approx(mdp.gamma * np.abs(W[0] - V[0]).max(), rel=1e-5)
+    assert np.abs(TW - W).max() <= bound * (1 + 1e-5) + 1e-5 * np.abs(W).max()
+
+
+def test_the_ordered_evaluation_is_the_backward_policy_backup(tiny_scenario):
+    """One time-ordered evaluation sweep of a fixed policy equals its backward backup."""
+    settings = SolverSettings(**TINY)
+    arr = mdp_arrays(tiny_scenario, settings)
+    mdp = arr["mdp"]
+    T, S = mdp.grid.period, mdp.grid.states_per_slice
+    rng = np.random.default_rng(3)
+    V = rng.uniform(0, 100, size=mdp.grid.shape).astype(np.float32)
+    pol = rng.integers(0, mdp.n_controls, size=mdp.grid.shape).astype(np.int32)
+    ops, data = _operators(mdp)
+    W, n, _ = ops.evaluate(data, _inner(V), _inner(pol), 1, 0.0, ordered=True)
+    assert int(n) == 1
+    np.testing.assert_allclose(
+        _outer(W).reshape(T, S), _backward_backup(arr, V, pol.reshape(T, S)), rtol=2e-6
+    )
 
 
 def test_wide_bands_are_stored_positions_major_and_back_up_exactly():
@@ -122,7 +201,8 @@ def test_value_iteration_is_m_zero(tiny_scenario):
 def test_a_cold_solve_starts_from_the_state_cost(tiny_scenario):
     """The first improvement of a cold solve is T ℓ_s (the table backup of the state cost), and
     the fixed point is the one reached from zero, within the stopping rule."""
-    settings = SolverSettings(**{**TINY, "eval_sweeps": 0, "max_iter": 1})
+    # the first simultaneous improvement (the ordered one reads the slices it has just backed up)
+    settings = SolverSettings(**{**TINY, "eval_sweeps": 0, "max_iter": 1, "method": "mpi"})
     arr = mdp_arrays(tiny_scenario, settings)
     mdp = arr["mdp"]
     T, S = mdp.grid.period, mdp.grid.states_per_slice
@@ -145,8 +225,10 @@ def test_the_solve_stops_at_the_first_improvement_that_meets_both_tolerances(tin
     """``tol`` bounds the residual and ``policy_tol`` the share of changed actions: the solve
     stops at the first improvement meeting both, and with ``policy_tol = 0`` only on a policy that
     no longer changes, at a value within the residual bound of the other's."""
-    loose = SolverSettings(**{**TINY, "tol": 1e-3, "policy_tol": 0.05})
-    strict = SolverSettings(**{**TINY, "tol": 1e-3, "policy_tol": 0.0})
+    # the rule is the loop's, whatever the sweep; on this grid only the simultaneous sweeps of
+    # "mpi" meet tol while actions still change (the ordered ones settle the policy first)
+    loose = SolverSettings(**{**TINY, "tol": 1e-3, "policy_tol": 0.05, "method": "mpi"})
+    strict = SolverSettings(**{**TINY, "tol": 1e-3, "policy_tol": 0.0, "method": "mpi"})
 
     def met(h, st):
         return h["relative_residual"] < st.tol and h["changed"] <= st.policy_tol
