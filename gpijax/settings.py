@@ -21,6 +21,7 @@ from .flags import (
 TRANSITIONS = ("interp", "gaussian")
 #: How a solve sweeps the cyclic time axis (``SolverSettings.method``, ``--method``).
 METHODS = ("ordered", "mpi")
+MPI_EVAL_SWEEPS = 5  # the evaluation sweeps per improvement of "mpi" when eval_sweeps is None
 #: How :class:`~gpijax.lookup.LookupController` reads a solved policy, and the default of the
 #: library, the CLI (``--lookup``), the demo and the notebooks (defined here once, JAX- and
 #: h5py-free, so the CLI can list them without importing the lookup module).
@@ -95,12 +96,18 @@ class SolverSettings:
         method: ``"ordered"`` (default): value iteration whose sweeps run backwards in time, each
             slice backed up from the value just computed for its successor (Gauss-Seidel along
             the chain t → t + 1, the only coupling of the time-indexed problem: one sweep
-            contracts the error by about γ^(T / devices) instead of γ; 3 sweeps at 21x21x40
-            against 10 improvements and 43 evaluation sweeps); ``"mpi"``: modified policy
-            iteration with every slice backed up at once (the solver before 2026-12-24),
-            ``eval_sweeps`` evaluation sweeps per improvement.
-        eval_sweeps: policy-evaluation sweeps m per improvement of ``"mpi"`` (0 = value
-            iteration); ``"ordered"`` evaluates nothing apart.
+            contracts the error by about γ^(T / devices) instead of γ: at 21x21x40, 3
+            improvements and 4 evaluation sweeps against 10 and 45); ``"mpi"``: modified
+            policy iteration with every slice backed up at once (the solver before
+            2026-12-24). Both evaluate ``eval_sweeps`` sweeps per improvement, in their order.
+        eval_sweeps: policy-evaluation sweeps m per improvement (0 = value iteration); ``None``
+            (default): 0 with ``"ordered"``, 5 with ``"mpi"``
+            (:attr:`evaluation_sweeps`). An ordered improvement sweep already contracts by
+            about γ^(T / devices), so evaluating apart saves no improvement on the suite's
+            periods (3 at 21x21x40 and 31x31x60 either way) and costs its compilation in every
+            cold solve (31x31x60: 7.8 s against 12.0 s); on many devices, where the blocks are
+            short, ``eval_sweeps`` 5 makes up for it (a period of 8 on 4 devices: 5
+            improvements against 51).
         tol: stop when the sup-norm Bellman residual ``‖T V - V‖∞``, relative to
             ``max(1, ‖T V‖∞)``, is below this (scale-free: values reach
             ``obstacle_cost / (1 - γ)``, where float32 resolves about 1e-7 relative) and the
@@ -132,11 +139,12 @@ class SolverSettings:
     method: str = choice(
         "ordered", "solver: time-ordered sweeps or modified policy iteration", METHODS
     )
-    eval_sweeps: int = integer(
-        5,
+    eval_sweeps: int | None = integer(
+        None,
         "policy-evaluation sweeps per improvement (0: value iteration)",
         lo=0,
         limit=MAX_EVAL_SWEEPS,
+        none="0 with --method ordered, 5 with mpi",
     )
     tol: float = number(
         1e-4,
@@ -163,6 +171,13 @@ class SolverSettings:
 
     def __post_init__(self):
         validate(self)  # every field against its spec (gpijax.flags): one table, one place
+
+    @property
+    def evaluation_sweeps(self) -> int:
+        """``eval_sweeps``, or its default for the method (0 ordered, 5 mpi) where it is None."""
+        if self.eval_sweeps is not None:
+            return self.eval_sweeps
+        return 0 if self.method == "ordered" else MPI_EVAL_SWEEPS
 
     @property
     def transition_label(self) -> str:

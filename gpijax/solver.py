@@ -1,31 +1,40 @@
-r"""Generalized (modified) policy iteration on the time-indexed error grid, in JAX.
+r"""Generalized policy iteration on the time-indexed error grid, in JAX.
 
 For the time-indexed problem ``V_t(e) = min_u ℓ'(t, e, u) + γ E[V_{t+1}(e')]`` (t + 1 mod T),
-each iteration is one jitted **improvement** step and one jitted **evaluation** loop over the
+each iteration is one jitted **improvement** sweep and one jitted **evaluation** loop over the
 operators of :mod:`gpijax.kernels` (pure functions of the :class:`~gpijax.kernels.KernelData`
-pytree):
+pytree). The time axis is a cycle whose only coupling is slice t reading slice t + 1, and
+``SolverSettings.method`` says in which order the sweeps visit it:
+
+- ``"ordered"`` (default): every sweep runs **backwards in time** through each device's block of
+  slices, each slice backed up from the value just computed for its successor (Gauss-Seidel
+  along the chain); the block's last slice reads its successor's value from before the sweep
+  (the halo). One sweep carries that halo's information through the whole block, so the error
+  falls by about ``γ^(block length)`` a sweep instead of ``γ``: at 21x21x40 (T = 100, two
+  devices) a cold solve takes 3 improvements and 4 evaluation sweeps against 10 and 45. Every
+  slice but each block's last is then exactly its successor's backup, so the residual
+  ``‖T W − W‖∞`` is at most ``γ`` times how far the sweep moved the halo slices (reported as
+  the residual; up to float32 rounding). The iterates depend on the number of devices; every
+  split meets the same bound (tested).
+- ``"mpi"``: modified policy iteration with every slice backed up at once from the previous
+  iterate (the solver before 2026-12-24; the same result on any number of devices).
+
+In both:
 
 - improvement: ``V ← T V`` (greedy over every control of every state) and the greedy policy,
-  with the sup-norm residual ``‖T V − V‖∞``, ``‖T V‖∞`` and the share of changed actions
-  computed on the device (one small host transfer per iteration);
-- evaluation: up to ``m = eval_sweeps`` sweeps ``V ← ℓ_π + γ P_π V`` of the new policy, stopping
-  early once a sweep moves V by less than ``tol · ‖T V‖∞ · (1 − γ) / (2γ)`` (the classical
-  bound that makes the greedy policy of V ε-optimal); a policy that did not change is evaluated
-  until a sweep moves V by less than ``tol · ‖T V‖∞ / 2`` (up to ``FINAL_SWEEPS``): while it stays
-  greedy, the next improvement's residual is then about ``γ tol ‖T V‖∞ / 2`` (up to the tie rule
-  and float32 rounding: 5.2e-6 relative at tol = 1e-5 at the default grid) and the solve stops
-  there. At the default ``tol = 1e-4`` the default grid's residual falls below it (7.4e-5) at the
-  improvement that changes its last action, so that evaluation is not needed. (Evaluating it to the classical
-  bound instead took 34 sweeps where 10 do at the default grid, and left the residual 10x below
-  the tolerance the solve asks for.)
+  with the residual, ``‖T V‖∞`` and the share of changed actions computed on the device (one
+  small host transfer per iteration);
+- evaluation: up to ``m = eval_sweeps`` sweeps ``V ← ℓ_π + γ P_π V`` of the new policy, in the
+  same order, stopping early once a sweep moves V by less than
+  ``tol · ‖T V‖∞ · (1 − γ) / (2γ)``; a policy that did not change is evaluated until a sweep
+  moves V by less than ``tol · ‖T V‖∞ / 2`` (up to ``FINAL_SWEEPS``), so that the next
+  improvement's residual falls below the tolerance. ``m = 0`` is value iteration.
 
 Stops when the relative residual ``‖T V − V‖∞ / max(1, ‖T V‖∞)`` is below ``tol`` and the last
 improvement changed at most a share ``policy_tol`` of the actions (default 1e-4; 0 asks for a
 policy that no longer changes at all). The share exists because near-tied actions of a few states
-can keep swapping long after the value meets the tolerance: at 31x31x60, 12 of 21 improvements
-changed 68 actions of 5.8 M in all while the residual fell from 8.6e-5 to 1.9e-6; stopping at the
-first improvement below ``tol`` gives values within 9.6e-5 of ‖V‖∞ of the policy-stable solve's.
-``m = 0`` is value iteration.
+can keep swapping long after the value meets the tolerance: with ``"mpi"`` at 31x31x60, 12 of 21
+improvements changed 68 actions of 5.8 M in all while the residual fell from 8.6e-5 to 1.9e-6.
 
 **Compilation.** The jitted programs go to JAX's persistent compilation cache
 (:mod:`gpijax.compile_cache`), so a later process solving a problem of the same sizes loads
@@ -213,7 +222,8 @@ class _Iteration:
         del host_data
         self.settings, self.gamma, self.n_states = settings, mdp.gamma, g.n_states
         self.ordered = settings.method == "ordered"
-        self.final_sweeps = FINAL_SWEEPS if settings.eval_sweeps > 0 else 0
+        self.eval_sweeps = settings.evaluation_sweeps
+        self.final_sweeps = FINAL_SWEEPS if self.eval_sweeps > 0 else 0
         self.converged = False
 
     def step(self, it: int) -> dict:
@@ -243,7 +253,7 @@ class _Iteration:
             "improve_s": t_imp,
         }
         self.converged = changed <= st.policy_tol and rel < st.tol
-        sweeps = 0 if self.converged else (st.eval_sweeps if changed > 0.0 else self.final_sweeps)
+        sweeps = 0 if self.converged else (self.eval_sweeps if changed > 0.0 else self.final_sweeps)
         if sweeps > 0:
             if changed > 0.0:
                 eval_tol = st.tol * scale * (1.0 - self.gamma) / (2.0 * self.gamma)
@@ -303,7 +313,7 @@ def solve(
     initial_value: np.ndarray | None = None,
     initial_policy: np.ndarray | None = None,
 ) -> Solution:
-    """Solve the discretized problem by modified policy iteration (quiet unless asked).
+    """Solve the discretized problem by generalized policy iteration (quiet unless asked).
 
     Progress lines (a header, one line per improvement with a progress bar, a summary) go to the
     ``gpijax`` logger at level INFO and to ``progress``, if given; ``callback`` receives each
