@@ -74,6 +74,9 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "23x23x48 extent 0.825": ([], {"res": (23, 23, 48), "extent": 0.825}, {}),
     "policy_tol 0 (stable policy, before 2026-12-23)": ([], {"policy_tol": 0.0}, {}),
     "31x31x60": ([], {"res": (31, 31, 60)}, {}),
+    "norm weight 20": (["cost.qn=20.0"], {}, {}),
+    "norm weight 40": (["cost.qn=40.0"], {}, {}),
+    "control cost halved": (["cost.R=[0.25, 0.05]"], {}, {}),
 }
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),
