@@ -17,7 +17,7 @@ pytree). The time axis is a cycle whose only coupling is slice t reading slice t
   the residual; up to float32 rounding). The iterates depend on the number of devices; every
   split meets the same bound (tested).
 - ``"mpi"``: modified policy iteration with every slice backed up at once from the previous
-  iterate (the solver before 2026-12-24; the same result on any number of devices).
+  iterate (the solver until 2026-12-23; the same result on any number of devices).
 
 In both:
 
