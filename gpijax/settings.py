@@ -97,7 +97,7 @@ class SolverSettings:
             slice backed up from the value just computed for its successor (Gauss-Seidel along
             the chain t → t + 1, the only coupling of the time-indexed problem: one sweep
             contracts the error by about γ^(T / devices) instead of γ: at 21x21x40, 3
-            improvements and 4 evaluation sweeps against 10 and 45); ``"mpi"``: modified
+            improvement sweeps against 10 improvements and 45 evaluation sweeps); ``"mpi"``: modified
             policy iteration with every slice backed up at once (the solver until
             2026-12-23). Both evaluate ``eval_sweeps`` sweeps per improvement, in their order.
         eval_sweeps: policy-evaluation sweeps m per improvement (0 = value iteration); ``None``
