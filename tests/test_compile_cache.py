@@ -45,7 +45,8 @@ def test_second_process_loads_programs_and_solves_identically(tmp_path):
     assert first["hits"] == 0
     assert any((tmp_path / "cache" / "xla").iterdir())  # programs written
     second, b = _run(tmp_path, "second", env)
-    assert second["hits"] >= 2  # at least the improvement and the evaluation loaded
+    # at least the improvement sweep loaded (the default ordered solve evaluates nothing apart)
+    assert second["hits"] >= 1
     assert np.array_equal(a, b)
 
 
