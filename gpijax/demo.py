@@ -1,6 +1,6 @@
 """``make demo``: the main job, end to end on the reference scenario.
 
-1. solve the GPI policy with the default :class:`~gpijax.settings.SolverSettings` (21x21x40;
+1. solve the GPI policy with the default :class:`~gpijax.settings.SolverSettings` (31x31x60;
    or load it from the cache),
 2. simulate GPI (the default lookup, :data:`gpijax.lookup.DEFAULT_MODE`), CEC and the baseline
    over the same seeds (same noise for each controller),

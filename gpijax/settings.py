@@ -124,7 +124,7 @@ class SolverSettings:
     """
 
     res: tuple[int, int, int] = grid(
-        (21, 21, 40),
+        (31, 31, 60),
         "error grid NXxNYxNTH",
         axes=("NX", "NY", "NTH"),
         mins=(2, 2, 3),

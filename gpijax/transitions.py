@@ -20,8 +20,8 @@ where each row depends only on the noise-free mean along its axis. Two models (`
     shifted inside the grid, normalised to sum to 1. The stencil holds every node that weighs at
     least ``GAUSSIAN_MIN_WEIGHT`` = 1e-3 of the centre's with the mean on a node
     (:math:`3.72 = \sqrt{2 \ln 1000}`), whatever the ratio of noise to spacing: 3 nodes (the
-    seed's 3×3×3) while σ < 0.54 h, as on the default grid with the default robot; a noisier robot
-    or a finer grid gets a wider one. With a fixed 3 nodes the row would cut the noise off at ±h:
+    seed's 3×3×3) while σ < 0.54 h, as at 21x21x40 with the default robot (5 on the default
+    31x31x60); a noisier robot or a finer grid gets a wider one. With a fixed 3 nodes the row would cut the noise off at ±h:
     with the mean on a node its standard deviation comes out 10 % low at σ = 0.75 h and 26 % at
     σ = h, and a mean between nodes is pulled towards the nearer. Below 0.54 h the nodes at ±2 h
     weigh under 1e-3 and change the row's spread by under 0.5 %.

@@ -130,7 +130,7 @@ def test_no_subcommand_prints_usage_exit_2(args, choices):
 def test_help_shows_defaults_and_docs():
     text = " ".join(run("simulate", "--help").stdout.split())  # whatever the wrapping
     assert "(default: simple)" in text and "(default: lookahead)" in text
-    assert "(default: 21x21x40)" in text and "--quadrature" in text and "docs/scenario.md" in text
+    assert "(default: 31x31x60)" in text and "--quadrature" in text and "docs/scenario.md" in text
     text = " ".join(run("scenario", "show", "--help").stdout.split())
     assert "docs/scenario.md" in text and "scored" in text
 
