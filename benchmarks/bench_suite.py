@@ -11,7 +11,7 @@
 
 - ``grids``: the GPI grid and control table against the suite (issue 20's Pareto front): each
   grid's cold ``gpijax solve`` time on the default scenario, all in one run and first, before any
-  closed loop (a ratio to the first grid, the 21x21x40 default, in that run), then the suite on
+  closed loop (a ratio to the first grid, the 31x31x60 default, in that run), then the suite on
   the choosing seeds with each grid's policies, against the default CEC on the same seeds
   (``$GPIJAX_GRIDS``: other grids, ``res:controls:extent`` separated by ";").
 - ``stress``: both controllers' defaults on 1000 seeds of every suite scenario (seeds
@@ -21,7 +21,7 @@
   the smallest clearance to a disc and to a wall, and the 0.1 % quantile of each run's smallest
   clearance.
 
-GPI policies come from the cache (``gpijax solve`` defaults, 21x21x40); a cold run solves them
+GPI policies come from the cache (``gpijax solve`` defaults, 31x31x60); a cold run solves them
 first (about 12 s each on 2 cores). Writes ``benchmarks/results/suite_<section>.json``.
 """
 
@@ -341,12 +341,10 @@ STRESS_FIRST_SEED = 10_000
 
 #: Grids measured by ``grids``: ``(res, controls, extent)``; the first is the package default.
 GRIDS = [
-    ("21x21x40", "11x21", 1.0),
-    ("21x21x40", "7x15", 1.0),
-    ("25x25x40", "11x21", 1.2),
-    ("25x25x48", "7x15", 1.0),
-    ("31x31x60", "7x15", 1.0),
-    ("31x31x60", "11x21", 1.0),
+    ("31x31x60", "11x21", 0.8),
+    ("21x21x40", "11x21", 0.8),
+    ("31x31x60", "7x15", 0.8),
+    ("41x41x80", "11x21", 0.8),
 ]
 GRIDS_QUICK = [("11x11x20", "5x11", 1.0), ("13x13x24", "5x11", 1.0)]
 

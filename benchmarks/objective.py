@@ -5,7 +5,7 @@
 Both controllers minimise the scenario's stage cost ``ℓ(e, u) = ℓ_s(e) + uᵀ R u`` (the tracking
 part :meth:`gpijax.scenario.Cost.tracking_cost`, the control part with ``R``), discounted by γ;
 the suite scores them by ``tracking_error`` (the sum of ``√(‖p − r‖² + θ̃²)``), which is one term
-of ℓ_s. This runs the package defaults (GPI: the cached 21x21x40 policy served by
+of ℓ_s. This runs the package defaults (GPI: the cached policy of the default grid served by
 ``LookupController``; CEC: ``CECSettings()``) on seeds ``FIRST..LAST-1`` (default 100..119, the
 first 20 reporting seeds) and reports, per scenario and controller, the means over the seeds of
 

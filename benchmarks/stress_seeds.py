@@ -2,7 +2,7 @@
 
     python -m benchmarks.stress_seeds SCENARIO gpi|cec [FIRST LAST] [--set K=V ...] [--out F.jsonl]
 
-Runs the package defaults (GPI: the cached 21x21x40 policy served by ``LookupController``; CEC:
+Runs the package defaults (GPI: the cached policy of the default grid served by ``LookupController``; CEC:
 ``CECSettings()``) on seeds ``FIRST..LAST-1`` (default 10000..10999, the stress seeds of
 ``bench_suite --only stress``) and prints one JSON line: the seeds with a collision or outside step
 (seed, collision steps, outside steps, smallest clearance), the smallest clearance over all, its
