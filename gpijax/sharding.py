@@ -95,10 +95,12 @@ class _TimeBlocks:
         hit = (lax.axis_index("time") == last_dev) & (jnp.arange(Tb) == last_i)
         return jnp.where(hit[:, None, None, None], first, out)
 
-    def last(self):
-        """This device's last real slice (its successor is read through the halo)."""
+    def halo(self, Vb):
+        """``(halo, last)`` of a time-ordered sweep: this device's last real slice ``last`` and
+        the value its successor held before the sweep (the next device's first slice, or slice 0)."""
         last_dev, last_i = divmod(self.period - 1, self.block)
-        return jnp.where(lax.axis_index("time") == last_dev, last_i, self.block - 1)
+        last = jnp.where(lax.axis_index("time") == last_dev, last_i, self.block - 1)
+        return lax.dynamic_index_in_dim(self.successor(Vb), last, keepdims=False), last
 
     def vmax(self, x):
         """``max`` of ``x`` over the real slices of every device."""
@@ -128,8 +130,7 @@ def _improve_ordered_local(blocks: _TimeBlocks, shape: KernelShape, data, V, pol
     ``‖T W − W‖∞ ≤ γ max_d ‖W − V‖∞`` over the slices that served as halos: every device's
     first slice (for one device, slice 0)."""
     tie_abs = tie * jnp.maximum(1.0, blocks.vmax(jnp.abs(V)))
-    last = blocks.last()
-    halo = lax.dynamic_index_in_dim(blocks.successor(V), last, keepdims=False)
+    halo, last = blocks.halo(V)
     W, pol = improve_block_ordered(data, halo, last, policy, shape, tie_abs)
     valid = blocks.valid()
     changed = jnp.sum(jnp.where(valid[:, None, None, None], pol != policy, False))
@@ -154,9 +155,7 @@ def _evaluate_local(
     def sweep(Vb):
         if not ordered:
             return evaluate_block(data, blocks.successor(Vb), rows, shape)
-        last = blocks.last()
-        halo = lax.dynamic_index_in_dim(blocks.successor(Vb), last, keepdims=False)
-        return evaluate_block_ordered(data, halo, last, rows, shape)
+        return evaluate_block_ordered(data, *blocks.halo(Vb), rows, shape)
 
     def cond(c):
         n, _, delta = c
