@@ -359,6 +359,23 @@ def improve_block(data: KernelData, Vnext, old, shape: KernelShape, tie_abs=TIE_
     return m.reshape(grid) + data.ls, best.reshape(grid)
 
 
+def _backwards(backup, halo, last, xs):
+    """A block's slices from the last to the first, each backed up from the value just computed
+    for its successor: ``backup(V_{t+1}, xs_t) -> (W_t, out_t)``; slice ``last`` reads ``halo``
+    (slices after it are padding). Returns the stacked ``out``."""
+    import jax
+    import jax.numpy as jnp
+    from jax import lax
+
+    def step(carry, ixs):
+        i, x = ixs
+        return backup(jnp.where(i == last, halo, carry), x)
+
+    n = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    _, out = lax.scan(step, halo, (jnp.arange(n), xs), reverse=True)
+    return out
+
+
 def improve_block_ordered(data: KernelData, halo, last, old, shape: KernelShape, tie_abs=TIE_RTOL):
     """Time-ordered (Gauss-Seidel) improvement of a block: ``(W, greedy policy)``.
 
@@ -383,21 +400,18 @@ def improve_block_ordered(data: KernelData, halo, last, old, shape: KernelShape,
     from jax import lax
 
     th = jnp.arange(shape.nth)
+    zero = jnp.zeros_like(th)
 
-    def backup(carry, xs):
-        i, base, band, xband, xshift, yband, yshift, ls, old_t = xs
-        vnext = jnp.where(i == last, halo, carry)
+    def backup(vnext, xs):
+        base, band, xband, xshift, yband, yshift, ls, old_t = xs
         V3 = _tiled(vnext[None])
         sl = data._replace(th_base=base[None], th_band=band[None])
-        zero = jnp.zeros_like(th)
         pairs = (zero, th, xband, xshift, yband, yshift, old_t)
         m, best = lax.map(lambda p: _improve_pair(p, V3, sl, shape, tie_abs), pairs)
         W = m + ls
         return W, (W, best)
 
-    Tb = old.shape[0]
     xs = (
-        jnp.arange(Tb),
         data.th_base,
         data.th_band,
         data.x.band,
@@ -407,8 +421,7 @@ def improve_block_ordered(data: KernelData, halo, last, old, shape: KernelShape,
         data.ls,
         old,
     )
-    _, (W, pol) = lax.scan(backup, halo, xs, reverse=True)
-    return W, pol
+    return _backwards(backup, halo, last, xs)
 
 
 class EvaluationRows(NamedTuple):
@@ -488,15 +501,10 @@ def evaluate_block_ordered(data: KernelData, halo, last, rows: EvaluationRows, s
     """Time-ordered (Gauss-Seidel) evaluation sweep of a block: slices ``t = Tb − 1, …, 0``,
     each ``ℓ_π + γ P_π W_{t+1}`` from the value just computed for its successor; slice ``last``
     reads ``halo`` (as :func:`improve_block_ordered`)."""
-    import jax.numpy as jnp
-    from jax import lax
 
-    def backup(carry, xs):
-        i, base, band, r = xs
-        vnext = jnp.where(i == last, halo, carry)
+    def backup(vnext, xs):
+        base, band, r = xs
         W = _evaluate_slice((_tiled(vnext[None])[0], base, band, r), shape)
         return W, W
 
-    Tb = data.th_base.shape[0]
-    _, W = lax.scan(backup, halo, (jnp.arange(Tb), data.th_base, data.th_band, rows), reverse=True)
-    return W
+    return _backwards(backup, halo, last, (data.th_base, data.th_band, rows))
