@@ -97,8 +97,8 @@ class SolverSettings:
             slice backed up from the value just computed for its successor (Gauss-Seidel along
             the chain t → t + 1, the only coupling of the time-indexed problem: one sweep
             contracts the error by about γ^(T / devices) instead of γ: at 21x21x40, 3
-            improvement sweeps against 10 improvements and 45 evaluation sweeps); ``"mpi"``: modified
-            policy iteration with every slice backed up at once (the solver until
+            improvement sweeps against 10 improvements and 45 evaluation sweeps); ``"mpi"``:
+            modified policy iteration with every slice backed up at once (the solver until
             2026-12-23). Both evaluate ``eval_sweeps`` sweeps per improvement, in their order.
         eval_sweeps: policy-evaluation sweeps m per improvement (0 = value iteration); ``None``
             (default): 0 with ``"ordered"``, 5 with ``"mpi"``
@@ -113,9 +113,9 @@ class SolverSettings:
             ``obstacle_cost / (1 - γ)``, where float32 resolves about 1e-7 relative) and the
             policy is stable up to ``policy_tol``.
         policy_tol: the largest share of the actions the last improvement may change for the
-            solve to stop (0: none may change). Near-tied actions can keep swapping while the value settles far below
-            ``tol`` (measured at 31x31x60: 68 actions of 5.8 M over 12 improvements after the
-            residual had reached it).
+            solve to stop (0: none may change). Near-tied actions can keep swapping while the
+            value settles far below ``tol`` (measured with ``"mpi"`` at 31x31x60: 68 actions of
+            5.8 M over 12 improvements after the residual had reached it).
         max_iter: maximum number of improvements.
         obstacle_cost: stage cost of a node whose position lies outside the free space.
         obstacle_margin: nodes closer than this to an obstacle edge (m) also get ``obstacle_cost``

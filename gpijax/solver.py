@@ -13,9 +13,8 @@ pytree). The time axis is a cycle whose only coupling is slice t reading slice t
   falls by about ``γ^(block length)`` a sweep instead of ``γ``: at 21x21x40 (T = 100, two
   devices) a cold solve takes 3 improvement sweeps against 10 improvements and 45
   evaluation sweeps. Every slice but each block's last is then exactly its successor's
-  backup, so the residual
-  ``‖T W − W‖∞`` is at most ``γ`` times how far the sweep moved the halo slices (reported as
-  the residual; up to float32 rounding). The iterates depend on the number of devices; every
+  backup, so the residual ``‖T W − W‖∞`` is at most ``γ`` times how far the sweep moved the
+  halo slices (reported as the residual; up to float32 rounding). The iterates depend on the number of devices; every
   split meets the same bound (tested).
 - ``"mpi"``: modified policy iteration with every slice backed up at once from the previous
   iterate (the solver until 2026-12-23; the same result on any number of devices).

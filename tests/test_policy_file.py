@@ -66,6 +66,23 @@ def test_settings_of_a_file_from_before_policy_tol(solved, tmp_path, copy_and_ed
     assert SMALL.policy_tol > 0.0  # today's default, which it must not take
 
 
+def test_settings_of_a_file_from_before_the_ordered_sweeps(solved, tmp_path, copy_and_edit):
+    """A file written before ``method`` existed was solved by modified policy iteration, and its
+    settings read back with ``method = "mpi"`` (and that method's 5 evaluation sweeps)."""
+    import json
+
+    def edit(f):
+        d = json.loads(f.attrs["settings_json"])
+        d.pop("method")
+        d["eval_sweeps"] = 5  # what every file of that time recorded
+        f.attrs["settings_json"] = json.dumps(d)
+
+    p = copy_and_edit(solved[2], tmp_path / "old.h5", edit)
+    settings = load_policy(p).settings
+    assert settings.method == "mpi" and settings.evaluation_sweeps == 5
+    assert SMALL.method == "ordered"  # today's default, which it must not take
+
+
 def test_missing_dataset(solved, tmp_path, copy_and_edit):
     p = copy_and_edit(solved[2], tmp_path / "m.h5", lambda f: f.__delitem__("value"))
     with pytest.raises(PolicyFileError, match="missing dataset /value"):
