@@ -77,6 +77,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "norm weight 20": (["cost.qn=20.0"], {}, {}),
     "norm weight 40": (["cost.qn=40.0"], {}, {}),
     "control cost halved": (["cost.R=[0.25, 0.05]"], {}, {}),
+    "turns in place priced in the direction turned": ([], {}, {"turn_direction": True}),
 }
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),

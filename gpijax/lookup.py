@@ -128,6 +128,9 @@ class LookupController:
             ``guard_turning``). A check that prices what the proposals do not see replaces the
             same blocked proposal step after step (the table's ``nearest`` and ``multilinear``
             controls drive straight at an obstacle in the way), so it stays off for them.
+        turn_direction: the guard and the check also price a turn in place by the steps it
+            takes in the direction it turns, the long way round included
+            (``SafetyCheck(turn_direction=)``); False: turning in place is never priced.
     """
 
     def __init__(
@@ -143,6 +146,7 @@ class LookupController:
         safety: bool = True,
         guard_turning: bool = True,
         turning: bool | None = None,
+        turn_direction: bool = False,
         rollout_steps: int = DEFAULT_ROLLOUT_STEPS,
         heading_interp: str = DEFAULT_HEADING_INTERP,
         value_read: str = DEFAULT_VALUE_READ,
@@ -172,7 +176,13 @@ class LookupController:
         self.guard_turning = bool(guard_turning)
         if turning is None:
             turning = mode == "lookahead" and guard and self.guard_turning
-        self.check = SafetyCheck(sc.world, sc.robot, contact_probability, turning=bool(turning))
+        self.check = SafetyCheck(
+            sc.world,
+            sc.robot,
+            contact_probability,
+            turning=bool(turning),
+            turn_direction=bool(turn_direction),
+        )
         self.safety = bool(safety)
         self._stds = position_stds(sc.robot)
         if guard_margin is None:

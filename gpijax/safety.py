@@ -82,6 +82,7 @@ from statistics import NormalDist
 import numpy as np
 
 from . import shapes
+from .dynamics import wrap_angle
 from .errors import GpijaxError
 from .settings import control_grid
 
@@ -208,7 +209,7 @@ def normalized_clearance(
     return out
 
 
-def turn_steps(theta, nx, ny, w_min: float, w_max: float, dt: float) -> np.ndarray:
+def turn_steps(theta, nx, ny, w_min: float, w_max: float, dt: float, direction=None) -> np.ndarray:
     """Steps of turning in place before heading ``θ`` no longer closes on an edge of normal ``n``.
 
     A unicycle moves along its present heading, so while ``cos(θ − ∠n) < 0`` every step with
@@ -216,7 +217,12 @@ def turn_steps(theta, nx, ny, w_min: float, w_max: float, dt: float) -> np.ndarr
     ``a = wrap(θ − ∠n)`` beyond the tangent, at its turn rate in that direction (``|w_min|``
     clockwise for ``a > 0``, ``w_max`` anticlockwise for ``a < 0``), which takes
     ``T = (|a| − π/2) / (|ω| Δ)`` steps (fractional; 0 where ``|a| ≤ π/2``; ``inf`` where it
-    cannot turn that way at all and the other way round is no shorter)."""
+    cannot turn that way at all and the other way round is no shorter). The long way round,
+    through facing the edge head-on, is ``π − (|a| − π/2)`` at the other turn rate.
+
+    ``direction`` (broadcast against ``θ``): the sign of the turn the robot is making; ``> 0``
+    anticlockwise and ``< 0`` clockwise count the steps in that direction, short way or long;
+    ``0`` or ``None`` (the default) the shorter of the two."""
     a = np.angle(np.exp(1j * (np.asarray(theta, dtype=float) - np.arctan2(ny, nx))))
     excess = np.maximum(np.abs(a) - np.pi / 2, 0.0)
     rate = np.where(a > 0, -float(w_min), float(w_max)) * dt
@@ -224,7 +230,13 @@ def turn_steps(theta, nx, ny, w_min: float, w_max: float, dt: float) -> np.ndarr
     with np.errstate(divide="ignore", invalid="ignore"):
         near = np.where(rate > 0, excess / rate, np.inf)
         far = np.where(other > 0, (np.pi - excess) / other, np.inf)
-    return np.where(excess > 0, np.minimum(near, far), 0.0)
+    steps = np.minimum(near, far)
+    if direction is not None:
+        s = np.sign(np.asarray(direction, dtype=float))
+        # anticlockwise raises a: the short way where a < 0; clockwise where a > 0
+        steps = np.where(s > 0, np.where(a < 0, near, far), steps)
+        steps = np.where(s < 0, np.where(a > 0, near, far), steps)
+    return np.where(excess > 0, steps, 0.0)
 
 
 def escape_clearance(
@@ -246,17 +258,19 @@ def escape_clearance(
 
 
 def position_and_pose_clearance(
-    world, px, py, theta, robot, stds: tuple[float, float], walls: bool = True
+    world, px, py, theta, robot, stds: tuple[float, float], walls: bool = True, direction=None
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(normalized_clearance, escape_clearance)`` of the same poses from one
-    :func:`edge_clearances` query (the first equals :func:`normalized_clearance` exactly)."""
+    :func:`edge_clearances` query (the first equals :func:`normalized_clearance` exactly);
+    ``direction``: the turn's sign, as in :func:`turn_steps` (``None``: the shorter way)."""
     c, nx, ny = edge_clearances(world, px, py, stds, walls=walls)
     if c.shape[-1] == 0:
         inf = np.full(c.shape[:-1], np.inf)
         return inf, inf
-    T = turn_steps(
-        np.asarray(theta, dtype=float)[..., None], nx, ny, robot.w_min, robot.w_max, robot.dt
-    )
+    theta = np.asarray(theta, dtype=float)[..., None]
+    if direction is not None:
+        direction = np.asarray(direction, dtype=float)[..., None]
+    T = turn_steps(theta, nx, ny, robot.w_min, robot.w_max, robot.dt, direction)
     # an edge beyond the margin is not reached during the turn
     pose = np.min(np.where(c > 0, c / np.sqrt(1.0 + T), c), axis=-1)
     return np.min(c, axis=-1), pose
@@ -287,6 +301,9 @@ class SafetyCheck:
             docstring) instead of the nearest admissible control.
         turning: a step that closes on an edge must also keep the margin priced for the
             turning in place its pose then needs (:meth:`step_clearance`); False: positions only.
+        turn_direction: with ``turning``, also price a turn in place by the steps it takes in
+            the direction it turns (the long way round, through facing an edge head-on,
+            included; :meth:`step_clearance`); False: turning in place is never priced.
     """
 
     #: Inside the margin, how much less normalised clearance (noise stds) than the safest next
@@ -301,9 +318,11 @@ class SafetyCheck:
         n: int = 21,
         escape: bool = True,
         turning: bool = True,
+        turn_direction: bool = False,
     ):
         self.world, self.robot = world, robot
         self.escape, self.turning = bool(escape), bool(turning)
+        self.turn_direction = bool(turn_direction)
         self.z = z_score(contact_probability)
         self.stds = position_stds(robot)
         self.dt = float(robot.dt)
@@ -323,15 +342,38 @@ class SafetyCheck:
         The normalised clearance of ``p'``; where the step closes on an obstacle or wall
         (``c(p') < c(p)``) and ``turning`` is on, the :func:`escape_clearance` of the pose if that
         is smaller: a robot may not drive up to an edge it would then have to turn away from in
-        place (a random walk of ``√(1 + T)`` stds). Turning where it stands never closes in, so
-        ``v = 0`` always keeps the present clearance and the check cannot trap the robot.
+        place (a random walk of ``√(1 + T)`` stds), ``T`` the shorter way round. With
+        :attr:`turn_direction`, a turn in place (``v = 0``, ``ω ≠ 0``) is priced too, with ``T``
+        the steps in the direction it turns, where its pose then keeps less than the present pose
+        could by turning either way (up to ``z_p``): a turn in place the long way round, through
+        facing an edge head-on, stands beside it for all of its steps. Standing still is never
+        priced, so ``v = ω = 0`` always keeps the present clearance and the check cannot trap
+        the robot.
         ``turning``: price the turning or not for this call (default: the check's own setting).
         """
         if not (self.turning if turning is None else turning):
             return self.clearance(px, py)
         c_now = float(self.clearance(state[0], state[1]))
-        c, pose = position_and_pose_clearance(self.world, px, py, theta, self.robot, self.stds)
-        return np.where(c < c_now, np.minimum(c, pose), c)
+        if not self.turn_direction:
+            c, pose = position_and_pose_clearance(self.world, px, py, theta, self.robot, self.stds)
+            return np.where(c < c_now, np.minimum(c, pose), c)
+        # a turn in place (p' = p) is priced in the direction it turns; a moving step the short way
+        in_place = np.hypot(np.asarray(px) - state[0], np.asarray(py) - state[1]) <= 1e-12
+        turn = np.where(in_place, np.sign(wrap_angle(np.asarray(theta, dtype=float) - state[2])), 0)
+        c, pose = position_and_pose_clearance(
+            self.world, px, py, theta, self.robot, self.stds, direction=turn
+        )
+        either = position_and_pose_clearance(
+            self.world,
+            np.full(2, state[0]),
+            np.full(2, state[1]),
+            np.full(2, state[2]),
+            self.robot,
+            self.stds,
+            direction=np.array([1.0, -1.0]),
+        )[1]
+        worse = (turn != 0) & (pose < min(self.z, float(np.max(either))) - 1e-12)
+        return np.where((c < c_now) | worse, np.minimum(c, pose), c)
 
     def candidates(self, u) -> np.ndarray:
         """The replacement controls searched: the ``n × n`` grid and the proposed ω at every speed."""

@@ -217,6 +217,42 @@ def test_turn_steps_by_hand():
     assert turn_steps(3 * math.pi / 4, 1.0, 0.0, 0.0, 1.0, 0.5) == pytest.approx(1.5 * math.pi)
 
 
+def test_turn_steps_in_the_direction_turned_by_hand():
+    """From θ = 3π/4 beside an edge of normal (1, 0) (a = 3π/4, excess π/4, 0.5 rad a step):
+    clockwise is the short way, (π/4)/0.5 = π/2 steps; anticlockwise the long way round through
+    facing the edge head-on, (π − π/4)/0.5 = 3π/2 steps; direction 0 the shorter of the two."""
+    th = np.full(3, 3 * math.pi / 4)
+    got = turn_steps(th, 1.0, 0.0, -1.0, 1.0, 0.5, direction=np.array([-1.0, 1.0, 0.0]))
+    assert got == pytest.approx([math.pi / 2, 1.5 * math.pi, math.pi / 2], abs=1e-12)
+    # mirrored (a < 0): anticlockwise is the short way; a heading that does not close needs none
+    got = turn_steps(-3 * math.pi / 4, 1.0, 0.0, -1.0, 1.0, 0.5, direction=np.array([1.0, -1.0]))
+    assert got == pytest.approx([math.pi / 2, 1.5 * math.pi], abs=1e-12)
+    assert turn_steps(0.3, 1.0, 0.0, -1.0, 1.0, 0.5, direction=np.array([1.0, -1.0])) == (
+        pytest.approx([0.0, 0.0])
+    )
+
+
+def test_check_refuses_a_turn_in_place_the_long_way_round():
+    """0.35 m from a disc (8.75 stds), heading π/4 past the tangent (the outward normal is π).
+    Turning anticlockwise, the short way, the pose keeps 8.75 / sqrt(1 + 0.57) = 6.98 > z_p and
+    passes. Clockwise at full rate it ends at θ' = π/4 − 0.5 facing the disc with the long way
+    round still to go, (π − 1.285)/0.5 = 3.71 steps: 8.75 / sqrt(4.71) = 4.03 < z_p, so it is
+    replaced by a control that does not turn that way. Standing still always passes; with
+    ``turn_direction=False`` (the default) turning in place is never priced."""
+    world = World(obstacles=((0.0, 0.0, 0.5),))
+    chk = SafetyCheck(world, Robot(), 1e-6, turn_direction=True)
+    state = np.array([-0.85, 0.0, math.pi / 4])
+    px, py, th = chk.next_pose(state, np.array([[0.0, -1.0], [0.0, 1.0]]))
+    got = chk.step_clearance(state, px, py, th)
+    assert got == pytest.approx([8.75 / math.sqrt(1 + (math.pi - 1.285398) / 0.5), 8.75])
+    assert got[0] < chk.z < got[1]
+    u, replaced = chk(state, (0.0, -1.0))
+    assert replaced and u[1] >= 0.0
+    for w in (0.0, 0.5, 1.0):
+        assert chk(state, (0.0, w))[1] is False
+    assert _check(world)(state, (0.0, -1.0))[1] is False  # the default: turn_direction=False
+
+
 def test_escape_clearance_prices_the_turn():
     """Beside a disc, facing it, the clearance is divided by sqrt(1 + T) (T = π steps, as in
     test_turn_steps_by_hand); facing away it equals the normalised clearance."""
