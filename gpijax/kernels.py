@@ -44,6 +44,8 @@ Example (the arrays of a 5x5x8 grid with 3x3 controls; T = 100 slices)::
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -71,6 +73,7 @@ class BandRows(NamedTuple):
     band: np.ndarray  # (T, NTH, NV, D, n + 1) float32 (taps-major, D ≤ TAPS_MAJOR_MAX: each
     # tap's weights one contiguous vector) or (T, NTH, NV, n + 1, D): rows of positions p = 0..n
     rows: np.ndarray  # (T, NTH, NV, n, 1 + K) float32: each node's first index, then K weights
+    # (n = 0 where the solve runs no evaluation sweep: kernel_data(node_rows=False))
 
 
 class KernelData(NamedTuple):
@@ -104,33 +107,74 @@ class KernelShape:
     v_block: int = V_BLOCK
 
 
-def _bounded_rows(disp: np.ndarray, ax: AxisSpec) -> tuple[BandRows, int, int, bool]:
+def _bounded_rows(
+    disp: np.ndarray, ax: AxisSpec, node_rows: bool = True
+) -> tuple[BandRows, int, int, bool]:
     """Rows of a bounded axis for displacements ``disp`` (node-independent), in float64:
-    ``(rows, dmin, reach, taps_major)``, the last the band's layout (:data:`TAPS_MAJOR_MAX`)."""
+    ``(rows, dmin, reach, taps_major)``, the last the band's layout (:data:`TAPS_MAJOR_MAX`).
+    ``node_rows=False`` leaves :attr:`BandRows.rows` empty (no node axis): only the evaluation
+    reads them.
+
+    Built in chunks of the leading (time) axis on a few threads (:func:`_chunks`): every element
+    sees the same float64 operations as one whole-array pass, so the arrays are the same bit for
+    bit, with temporaries that stay in cache (NumPy's loops release the GIL)."""
     n, h = ax.n, ax.h
     s = disp / h
     o = np.ceil(s)
     frac = s - o  # in (-1, 0]
     p = np.arange(n + 1)
-    pidx, pw = axis_rows(ax.lo + (p + frac[..., None]) * h, ax, xp=np)  # (..., n+1, K)
-    d = pidx - p[:, None]
-    dmin, dmax = int(d.min()), int(d.max())
-    band = np.zeros(d.shape[:-1] + (dmax - dmin + 1,))
-    np.put_along_axis(band, d - dmin, pw, axis=-1)  # a row's K taps are distinct nodes
-    # node i's row is the row of position clip(i + o, 0, n): the same rows, gathered
-    pos = np.clip(np.arange(n) + o[..., None], 0, n).astype(np.int64)[..., None]
-    idx = np.take_along_axis(pidx, pos, axis=-2)
-    w = np.take_along_axis(pw, pos, axis=-2)
-    # bounded rows are K consecutive nodes from idx[..., 0] (the stencil is shifted inside)
-    assert np.array_equal(idx, idx[..., :1] + np.arange(idx.shape[-1]))
+    parts = _chunks(len(frac))
+
+    def positions(c: slice) -> tuple[np.ndarray, np.ndarray, int, int]:
+        pidx, pw = axis_rows(ax.lo + (p + frac[c][..., None]) * h, ax, xp=np)  # (..., n+1, K)
+        d = pidx - p[:, None]
+        return pidx, pw, int(d.min()), int(d.max())
+
+    rows_of = _map(positions, parts)
+    dmin, dmax = min(r[2] for r in rows_of), max(r[3] for r in rows_of)
+    D, K = dmax - dmin + 1, rows_of[0][1].shape[-1]
+    taps_major = D <= TAPS_MAJOR_MAX
+    lead = frac.shape
+    band = np.zeros(lead + ((D, n + 1) if taps_major else (n + 1, D)), np.float32)
+    rows = np.empty(lead + (n if node_rows else 0, 1 + K), np.float32)
+
+    def fill(i: int) -> None:
+        c, (pidx, pw, _, _) = parts[i], rows_of[i]
+        out = np.swapaxes(band[c], -1, -2) if taps_major else band[c]  # (..., n+1, D) views
+        np.put_along_axis(out, pidx - p[:, None] - dmin, pw, axis=-1)  # K distinct taps a row
+        if not node_rows:
+            return
+        # node i's row is the row of position clip(i + o, 0, n): the same rows, gathered
+        pos = np.clip(np.arange(n) + o[c][..., None], 0, n).astype(np.int64)[..., None]
+        idx = np.take_along_axis(pidx, pos, axis=-2)
+        # bounded rows are K consecutive nodes from idx[..., 0] (the stencil is shifted inside)
+        assert np.array_equal(idx, idx[..., :1] + np.arange(idx.shape[-1]))
+        rows[c][..., 0] = idx[..., 0]
+        rows[c][..., 1:] = np.take_along_axis(pw, pos, axis=-2)
+
+    _map(fill, range(len(parts)))
     reach = int(np.max(np.abs(o))) + 1
-    taps_major = dmax - dmin + 1 <= TAPS_MAJOR_MAX
-    rows = BandRows(
-        shift=o.astype(np.int32),
-        band=np.ascontiguousarray(np.swapaxes(band, -1, -2) if taps_major else band, np.float32),
-        rows=np.concatenate([idx[..., :1], w], axis=-1).astype(np.float32),
-    )
-    return rows, dmin, reach, taps_major
+    return BandRows(shift=o.astype(np.int32), band=band, rows=rows), dmin, reach, taps_major
+
+
+#: Threads that build the host rows (:func:`_bounded_rows`).
+HOST_THREADS = max(1, min(4, os.cpu_count() or 1))
+
+
+def _chunks(n: int, per_thread: int = 4) -> list[slice]:
+    """``n`` leading-axis entries as about ``per_thread`` slices per host thread."""
+    k = max(1, min(n, HOST_THREADS * per_thread))
+    edges = np.linspace(0, n, k + 1).round().astype(int)
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+
+
+def _map(fn, items) -> list:
+    """``[fn(x) for x in items]`` on :data:`HOST_THREADS` threads, in order."""
+    items = list(items)
+    if HOST_THREADS == 1 or len(items) == 1:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(HOST_THREADS) as pool:
+        return list(pool.map(fn, items))
 
 
 def _periodic_band(disp: np.ndarray, ax: AxisSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -179,14 +223,17 @@ def clamped_pairs(mdp: DiscreteMDP) -> int:
     return int(np.sum(g.nx * g.ny - (g.nx - ox) * (g.ny - oy)) * len(mdp.w))
 
 
-def kernel_data(mdp: DiscreteMDP) -> tuple[KernelData, KernelShape]:
-    """The operators' arrays (NumPy, float64 rows cast to float32) and static sizes."""
+def kernel_data(mdp: DiscreteMDP, node_rows: bool = True) -> tuple[KernelData, KernelShape]:
+    """The operators' arrays (NumPy, float64 rows cast to float32) and static sizes.
+
+    ``node_rows=False``: the per-node rows (:attr:`BandRows.rows`) are left empty, for a solve
+    that runs no evaluation sweep (only :func:`evaluation_rows` reads them)."""
     g = mdp.grid
     nv, nw = len(mdp.v), len(mdp.w)
     nwp = -(-nw // LANES) * LANES
     dx, dy, dth = displacements(mdp)
-    xr, x_dmin, x_reach, x_taps_major = _bounded_rows(dx, mdp.axes[0])
-    yr, y_dmin, y_reach, y_taps_major = _bounded_rows(dy, mdp.axes[1])
+    xr, x_dmin, x_reach, x_taps_major = _bounded_rows(dx, mdp.axes[0], node_rows)
+    yr, y_dmin, y_reach, y_taps_major = _bounded_rows(dy, mdp.axes[1], node_rows)
     base, band = _periodic_band(dth, mdp.axes[2])
     th_band = np.zeros((g.period, nwp, band.shape[-1]), np.float32)
     th_band[:, :nw] = band

@@ -209,7 +209,9 @@ class _Iteration:
     def __init__(self, mdp: DiscreteMDP, settings: SolverSettings, n_dev: int, V0, pol0):
         g = mdp.grid
         t0 = time.perf_counter()
-        host_data, shape = kernel_data(mdp)
+        self.eval_sweeps = settings.evaluation_sweeps
+        # with no evaluation sweep (ordered, the default) nothing reads the per-node rows
+        host_data, shape = kernel_data(mdp, node_rows=self.eval_sweeps > 0)
         self.clamped = clamped_pairs(mdp) / (g.n_states * mdp.n_controls)
         self.ops = operators(shape, g.period, n_dev)
         self.data = self.ops.put(host_data)
@@ -222,7 +224,6 @@ class _Iteration:
         del host_data
         self.settings, self.gamma, self.n_states = settings, mdp.gamma, g.n_states
         self.ordered = settings.method == "ordered"
-        self.eval_sweeps = settings.evaluation_sweeps
         self.final_sweeps = FINAL_SWEEPS if self.eval_sweeps > 0 else 0
         self.converged = False
 

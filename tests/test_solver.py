@@ -310,3 +310,54 @@ def test_many_speeds_loop_over_blocks_and_match_exact_pi(tiny_scenario, assert_m
     arr = mdp_arrays(tiny_scenario, settings)
     exact = exact_policy_iteration(arr["next_index"], arr["prob"], arr["stage_cost"], arr["gamma"])
     assert_matches_exact(solve(tiny_scenario, settings), *exact)
+
+
+def _whole_array_rows(disp, ax):
+    """The bounded axis's band and node rows in one whole-array float64 pass (the oracle of the
+    chunked, threaded build): ``(band (..., n+1, D), rows (..., n, 1 + K), dmin)``."""
+    from gpijax.transitions import axis_rows
+
+    n, h = ax.n, ax.h
+    o = np.ceil(disp / h)
+    frac = disp / h - o
+    p = np.arange(n + 1)
+    pidx, pw = axis_rows(ax.lo + (p + frac[..., None]) * h, ax, xp=np)
+    d = pidx - p[:, None]
+    band = np.zeros(d.shape[:-1] + (d.max() - d.min() + 1,))
+    np.put_along_axis(band, d - d.min(), pw, axis=-1)
+    pos = np.clip(np.arange(n) + o[..., None], 0, n).astype(np.int64)[..., None]
+    idx = np.take_along_axis(pidx, pos, axis=-2)
+    rows = np.concatenate([idx[..., :1], np.take_along_axis(pw, pos, axis=-2)], axis=-1)
+    return band.astype(np.float32), rows.astype(np.float32), int(d.min())
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+@pytest.mark.parametrize("noise", [0.04, 0.3])
+def test_host_rows_in_chunks_equal_one_whole_array_pass(monkeypatch, threads, noise):
+    """The host rows built in chunks of time on threads are the whole-array pass's bit for bit,
+    in both band layouts (3-node rows taps-major, wider ones positions-major), and
+    ``node_rows=False`` leaves the node rows empty and the band as it was."""
+    from gpijax import kernels
+    from gpijax.kernels import displacements, kernel_data
+    from gpijax.scenario import load_scenario
+
+    monkeypatch.setattr(kernels, "HOST_THREADS", threads)
+    scenario = load_scenario(overrides=[f"robot.noise_std=[{noise}, {noise}, 0.01]"])
+    mdp = build_mdp(scenario, SolverSettings(res=(7, 7, 8), controls=(3, 5)))
+    data, shape = kernel_data(mdp)
+    empty, _ = kernel_data(mdp, node_rows=False)
+    for ax, rows, bare, disp, dmin, major in zip(
+        mdp.axes[:2],
+        (data.x, data.y),
+        (empty.x, empty.y),
+        displacements(mdp)[:2],
+        (shape.x_dmin, shape.y_dmin),
+        (shape.x_taps_major, shape.y_taps_major),
+        strict=True,
+    ):
+        band, node_rows, want_dmin = _whole_array_rows(disp, ax)
+        got = np.swapaxes(rows.band, -1, -2) if major else rows.band
+        assert dmin == want_dmin and major == (band.shape[-1] <= kernels.TAPS_MAJOR_MAX)
+        assert np.array_equal(got, band) and np.array_equal(rows.rows, node_rows)
+        assert np.array_equal(bare.band, rows.band) and bare.rows.shape[-2] == 0
+    assert shape.x_taps_major != (noise > 0.1)
