@@ -78,6 +78,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "norm weight 40": (["cost.qn=40.0"], {}, {}),
     "control cost halved": (["cost.R=[0.25, 0.05]"], {}, {}),
     "turns in place priced in the direction turned": ([], {}, {"turn_direction": True}),
+    "one-step guard, turn-priced check": ([], {}, {"guard_turning": False, "turning": True}),
     "discount 0.95": (["cost.gamma=0.95"], {}, {}),
     "discount 0.97": (["cost.gamma=0.97"], {}, {}),
 }
