@@ -143,17 +143,20 @@ class ErrorGrid:
 
     def _corners(self, x0, y0, t0, ax, ay, heading):
         """Indices and weights: bilinear in position times ``heading``, pairs ``(offset, weight)``
-        of heading nodes from ``t0`` (periodic)."""
-        ix, iy, ith, w = [], [], [], []
-        for dx in (0, 1):
-            for dy in (0, 1):
-                wxy = (ax if dx else 1 - ax) * (ay if dy else 1 - ay)
-                for dt, wt in heading:
-                    ix.append(x0 + dx)
-                    iy.append(y0 + dy)
-                    ith.append(np.mod(t0 + dt, self.nth))
-                    w.append(wxy * wt)
-        return np.stack(ix, -1), np.stack(iy, -1), np.stack(ith, -1), np.stack(w, -1)
+        of heading nodes from ``t0`` (periodic). Corners in the order x, then y, then heading
+        offset (broadcast, not stacked one by one: the lookup's hot path)."""
+        dts = np.array([dt for dt, _ in heading])
+        k = len(dts)
+        dx = np.repeat([0, 1], 2 * k)
+        dy = np.tile(np.repeat([0, 1], k), 2)
+        wx = np.stack([1 - ax, ax], -1)
+        wy = np.stack([1 - ay, ay], -1)
+        wt = np.stack([wt for _, wt in heading], -1)
+        w = (wx[..., :, None] * wy[..., None, :])[..., None] * wt[..., None, None, :]
+        ix = x0[..., None] + dx
+        iy = y0[..., None] + dy
+        ith = np.mod(t0[..., None] + np.tile(dts, 4), self.nth)
+        return ix, iy, ith, w.reshape(w.shape[:-3] + (4 * k,))
 
     def multilinear(self, e):
         """Corner indices ``(ix, iy, ith)`` (each ``(..., 8)``) and weights of multilinear interpolation."""

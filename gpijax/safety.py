@@ -146,33 +146,30 @@ def edge_clearances(
     sx, sy = stds
     px, py = np.asarray(px, dtype=float), np.asarray(py, dtype=float)
     shape = np.broadcast_shapes(px.shape, py.shape)
-    px, py = np.broadcast_to(px, shape), np.broadcast_to(py, shape)
-    cs, nxs, nys = [], [], []
+    nw = 4 if walls else 0
+    K = nw + len(world.obstacles)
+    # columns filled in place (one array per output, no per-edge arrays stacked: the lookup's
+    # hot path); the same operations, value for value, as stacking them
+    c, nx, ny = (np.empty(shape + (K,)) for _ in range(3))
     if walls:
         x0, x1, y0, y1 = world.workspace
-        one, zero = np.ones(shape), np.zeros(shape)
-        for c, nx, ny in (
-            ((px - x0) / sx, one, zero),
-            ((x1 - px) / sx, -one, zero),
-            ((py - y0) / sy, zero, one),
-            ((y1 - py) / sy, zero, -one),
-        ):
-            cs.append(c), nxs.append(nx), nys.append(ny)
-    for cx, cy, r in world.obstacles:
+        c[..., 0], c[..., 1] = (px - x0) / sx, (x1 - px) / sx
+        c[..., 2], c[..., 3] = (py - y0) / sy, (y1 - py) / sy
+        nx[..., :4], ny[..., :4] = (1.0, -1.0, 0.0, 0.0), (0.0, 0.0, 1.0, -1.0)
+    for k, (cx, cy, r) in enumerate(world.obstacles, start=nw):
         dx, dy = px - cx, py - cy
         dist = np.hypot(dx, dy)
         safe = np.maximum(dist, 1e-12)
-        nx, ny = dx / safe, dy / safe
         sn = np.sqrt((sx * dx / safe) ** 2 + (sy * dy / safe) ** 2)  # as normalized_clearance
         sn = np.where(dist > 1e-12, sn, max(sx, sy))
-        cs.append((dist - r) / sn), nxs.append(np.where(dist > 1e-12, nx, 1.0))
-        nys.append(np.where(dist > 1e-12, ny, 0.0))
-    stacked = [np.stack(a, -1) if a else np.zeros(shape + (0,)) for a in (cs, nxs, nys)]
+        c[..., k] = (dist - r) / sn
+        nx[..., k] = np.where(dist > 1e-12, dx / safe, 1.0)
+        ny[..., k] = np.where(dist > 1e-12, dy / safe, 0.0)
     if world.shapes:
-        d, nx, ny = edge_set(world).signed_distance_and_normal(px, py)
-        c = d / np.sqrt((sx * nx) ** 2 + (sy * ny) ** 2)
-        stacked = [np.concatenate([a, b], -1) for a, b in zip(stacked, (c, nx, ny), strict=True)]
-    return stacked[0], stacked[1], stacked[2]
+        d, bx, by = edge_set(world).signed_distance_and_normal(px, py)
+        cb = d / np.sqrt((sx * bx) ** 2 + (sy * by) ** 2)
+        c, nx, ny = (np.concatenate([a, b], -1) for a, b in ((c, cb), (nx, bx), (ny, by)))
+    return c, nx, ny
 
 
 def normalized_clearance(
@@ -323,6 +320,7 @@ class SafetyCheck:
         self.world, self.robot = world, robot
         self.escape, self.turning = bool(escape), bool(turning)
         self.turn_direction = bool(turn_direction)
+        self._last_position, self._last_clearance = None, 0.0
         self.z = z_score(contact_probability)
         self.stds = position_stds(robot)
         self.dt = float(robot.dt)
@@ -335,6 +333,14 @@ class SafetyCheck:
     def clearance(self, px, py) -> np.ndarray:
         """:func:`normalized_clearance` of this robot's noise in this world."""
         return normalized_clearance(self.world, px, py, self.stds)
+
+    def clearance_at(self, state) -> float:
+        """:meth:`clearance` of the position of ``state``, remembered for the last position asked
+        (a step's guard and check ask it of the same state several times)."""
+        key = (float(state[0]), float(state[1]))
+        if self._last_position != key:
+            self._last_position, self._last_clearance = key, float(self.clearance(*key))
+        return self._last_clearance
 
     def step_clearance(self, state, px, py, theta, turning: bool | None = None) -> np.ndarray:
         """The clearance the check keeps for next poses ``(p', θ')`` from ``state``.
@@ -353,7 +359,7 @@ class SafetyCheck:
         """
         if not (self.turning if turning is None else turning):
             return self.clearance(px, py)
-        c_now = float(self.clearance(state[0], state[1]))
+        c_now = self.clearance_at(state)
         if not self.turn_direction:
             c, pose = position_and_pose_clearance(self.world, px, py, theta, self.robot, self.stds)
             return np.where(c < c_now, np.minimum(c, pose), c)
@@ -396,7 +402,7 @@ class SafetyCheck:
         ``c(p)`` where that can be kept: the next step must take it out about as fast as it can.
         """
         state = np.asarray(state, dtype=float)
-        c_now = float(self.clearance(state[0], state[1]))
+        c_now = self.clearance_at(state)
         if c_now >= self.z:
             return self.z
         cand = self.candidates(self.lo if u is None else u)
