@@ -45,6 +45,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "default": ([], {}, {}),
     "contact probability 1e-5": ([], {}, {"contact_probability": 1e-5}),
     "one-step guard and check (2026-12-19)": ([], {}, {"guard_turning": False, "turning": False}),
+    "no lookahead refinement (before 2026-12-24)": ([], {}, {"refine": 1}),
     "lookahead refine 3": ([], {}, {"refine": 3}),
     "no rollout (2026-12-19)": ([], {}, {"rollout_steps": 0}),
     "rollout 10 steps": ([], {}, {"rollout_steps": 10}),

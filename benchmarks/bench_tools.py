@@ -200,7 +200,8 @@ def bench_latency(quick: bool) -> dict:
     from gpijax.simulation import simulate
 
     s = Scenario()
-    tab, _ = solve_cached(s, SolverSettings(res=(11, 11, 20) if quick else (21, 21, 40)))
+    grid = SolverSettings(res=(11, 11, 20)) if quick else SolverSettings()  # the default grid
+    tab, _ = solve_cached(s, grid)
     rows_out = []
     ctrls = {
         f"lookup-{m}": LookupController(tab, m) for m in ("nearest", "multilinear", "lookahead")
@@ -213,11 +214,14 @@ def bench_latency(quick: bool) -> dict:
     ctrls["lookup-lookahead linear heading"] = LookupController(
         tab, "lookahead", heading_interp="linear"
     )
+    # the lookahead's local refinement of the best table control (2026-12-24), in the same run
+    for k in (3, 5):
+        ctrls[f"lookup-lookahead refine {k}"] = LookupController(tab, "lookahead", refine=k)
     ctrls["cec-ipopt-N10"] = CECController(s, CECSettings(horizon=10))
     runs = [(s, name, c) for name, c in ctrls.items()]
     # off the grid the lookahead also prices a rollout: corner-start spends its first steps there
     corner = load_scenario("corner-start")
-    ctab, _ = solve_cached(corner, SolverSettings(res=(11, 11, 20) if quick else (21, 21, 40)))
+    ctab, _ = solve_cached(corner, grid)
     for name, kw in (
         ("lookup-lookahead", {}),
         ("lookup-lookahead no rollout", {"rollout_steps": 0}),

@@ -276,9 +276,11 @@ docs/scenario.md in the source tree."""
 def _add_simulate(sub) -> None:
     from .settings import (
         DEFAULT_HEADING_INTERP,
+        DEFAULT_REFINE,
         DEFAULT_ROLLOUT_STEPS,
         DEFAULT_VALUE_READ,
         HEADING_INTERPS,
+        MAX_REFINE,
         MAX_ROLLOUT_STEPS,
         VALUE_READS,
     )
@@ -325,6 +327,14 @@ def _add_simulate(sub) -> None:
         metavar="N",
         help="GPI lookahead: price next errors beyond the grid by a pursuit rollout of at most N "
         f"steps (0: the value extension alone; default {DEFAULT_ROLLOUT_STEPS})",
+    )
+    sim.add_argument(
+        "--refine",
+        type=integer_arg(1, MAX_REFINE),
+        default=DEFAULT_REFINE,
+        metavar="K",
+        help="GPI lookahead: after the table's controls, search (2K-1)^2 finer ones around the "
+        f"best (1: the table only; default {DEFAULT_REFINE})",
     )
     sim.add_argument(
         "--heading-interp",

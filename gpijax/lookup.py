@@ -76,6 +76,7 @@ from .policy_file import PolicyTable
 from .safety import CONTACT_PROBABILITY, SafetyCheck, normalized_clearance, position_stds
 from .settings import (
     DEFAULT_HEADING_INTERP,
+    DEFAULT_REFINE,
     DEFAULT_ROLLOUT_STEPS,
     DEFAULT_VALUE_READ,
     HEADING_INTERPS,
@@ -105,7 +106,8 @@ class LookupController:
         guard_margin: the guard's margin in metres along the worst noise direction (default:
             ``z_p max(σ_x, σ_y)`` from ``contact_probability``, :mod:`gpijax.safety`).
         refine: lookahead only: also search ``refine``-times finer controls around the best one
-            (1 = the solved control table only).
+            (1 = the solved control table only; the default
+            :data:`~gpijax.settings.DEFAULT_REFINE` was chosen on the suite).
         guard_ahead: weight of the guard's second step off the grid (0 switches it off).
         contact_probability: the per-step risk budget ``p`` behind the guard and the check.
         safety: apply the last-resort check (:class:`~gpijax.safety.SafetyCheck`).
@@ -140,7 +142,7 @@ class LookupController:
         extend: bool = True,
         guard: bool = True,
         guard_margin: float | None = None,
-        refine: int = 1,
+        refine: int = DEFAULT_REFINE,
         guard_ahead: float = 0.25,
         contact_probability: float = CONTACT_PROBABILITY,
         safety: bool = True,

@@ -30,6 +30,11 @@ DEFAULT_LOOKUP_MODE = "lookahead"
 #: The lookahead's rollout off the grid: at most this many pursuit steps
 #: (:class:`~gpijax.lookup.LookupController` ``rollout_steps``, ``--rollout-steps``; 0: none).
 DEFAULT_ROLLOUT_STEPS = 20
+#: The lookahead's local refinement (``refine``, ``--refine``): after the table's controls, the
+#: ``(2k - 1)²`` controls within ``(k - 1)/k`` of a table step around the best (1: none; 5 chosen
+#: on the suite, 2026-12-24).
+DEFAULT_REFINE = 5
+MAX_REFINE = 20
 #: How the lookahead reads the value between heading nodes (``heading_interp``,
 #: ``--heading-interp``): Catmull-Rom in e_θ (chosen on the suite), or multilinear.
 HEADING_INTERPS = ("linear", "cubic")

@@ -207,7 +207,7 @@ def test_rollout_steps_flag_reaches_the_lookup():
 OTHER_FLAGS = {
     "simulate": {
         "-h", "--help", "--controller", "--scenario", "--preset", "--set", "--seeds", "--json",
-        "--plot", "--animate", "--policy", "--lookup", "--no-extend", "--no-guard", "--rollout-steps", "--heading-interp", "--value-read",
+        "--plot", "--animate", "--policy", "--lookup", "--no-extend", "--no-guard", "--rollout-steps", "--refine", "--heading-interp", "--value-read",
         "--devices",
         "--max-memory", "--quiet",
     },

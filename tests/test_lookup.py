@@ -90,6 +90,7 @@ def test_lookahead_at_nodes_is_the_solvers_greedy_policy(tmp_path):
         safety=False,
         rollout_steps=0,
         heading_interp="linear",
+        refine=1,  # the table's controls only, as the solver's minimum
     )
     ref = s.reference_table()
     worst = 0.0
@@ -154,9 +155,9 @@ def test_off_grid_robot_does_not_park_facing_a_disc():
         return int(np.sum((ep.controls[:, 0] < 0.05) & (clr < 0.2))), ep.scores
 
     n_default, sc = parked(LookupController(tab))
-    myopic = {"guard_ahead": 0.0, "guard_turning": False}
-    # (the linear heading read, under which the look-ahead was introduced; noise-free, the cubic
-    # read happens to turn away here on its own)
+    myopic = {"guard_ahead": 0.0, "guard_turning": False, "refine": 1}
+    # (the linear heading read and the table's controls only, under which the look-ahead was
+    # introduced; noise-free, the cubic read or the refined search happen to turn away here)
     n_myopic, _ = parked(LookupController(tab, rollout_steps=0, heading_interp="linear", **myopic))
     assert n_default == 0 and sc["collision_steps"] == 0 and sc["min_clearance"] > 0.1
     assert n_myopic > 0  # the case the look-ahead exists for
