@@ -201,6 +201,21 @@ def test_rollout_steps_flag_reaches_the_lookup():
     assert ctrl.rollout_steps == 0
 
 
+def test_refine_flag_reaches_the_lookup():
+    from gpijax.cli import build_parser, make_controller
+    from gpijax.scenario import Scenario
+    from gpijax.settings import DEFAULT_REFINE
+
+    s = Scenario()
+    argv = ["simulate", "--controller", "gpi", "--res", "5x5x8", "--controls", "3x3"]
+    assert make_controller(build_parser().parse_args(argv), s).refine == DEFAULT_REFINE
+    ctrl = make_controller(build_parser().parse_args(argv + ["--refine", "1"]), s)
+    assert ctrl.refine == 1 and len(ctrl._offsets) == 1  # the table's controls alone
+    with pytest.raises(SystemExit) as exc:  # argparse: a one-line error, not a traceback
+        main([*argv, "--refine", "0"])
+    assert exc.value.code != 0
+
+
 # ----------------------------------------------------------------------------- settings flags
 
 #: The flags of each command that are not a settings field.
