@@ -215,7 +215,7 @@ def bench_latency(quick: bool) -> dict:
         tab, "lookahead", heading_interp="linear"
     )
     # the lookahead's local refinement of the best table control (2026-12-24), in the same run
-    for k in (3, 5):
+    for k in (1, 3):
         ctrls[f"lookup-lookahead refine {k}"] = LookupController(tab, "lookahead", refine=k)
     ctrls["cec-ipopt-N10"] = CECController(s, CECSettings(horizon=10))
     runs = [(s, name, c) for name, c in ctrls.items()]
