@@ -360,26 +360,24 @@ class SafetyCheck:
         if not (self.turning if turning is None else turning):
             return self.clearance(px, py)
         c_now = self.clearance_at(state)
-        if not self.turn_direction:
-            c, pose = position_and_pose_clearance(self.world, px, py, theta, self.robot, self.stds)
-            return np.where(c < c_now, np.minimum(c, pose), c)
-        # a turn in place (p' = p) is priced in the direction it turns; a moving step the short way
-        in_place = np.hypot(np.asarray(px) - state[0], np.asarray(py) - state[1]) <= 1e-12
-        turn = np.where(in_place, np.sign(wrap_angle(np.asarray(theta, dtype=float) - state[2])), 0)
+        turn = None
+        if (
+            self.turn_direction
+        ):  # a turn in place (p' = p) in its direction; a moving step the short way
+            in_place = np.hypot(np.asarray(px) - state[0], np.asarray(py) - state[1]) <= 1e-12
+            dth = wrap_angle(np.asarray(theta, dtype=float) - state[2])
+            turn = np.where(in_place, np.sign(dth), 0.0)
         c, pose = position_and_pose_clearance(
             self.world, px, py, theta, self.robot, self.stds, direction=turn
         )
-        either = position_and_pose_clearance(
-            self.world,
-            np.full(2, state[0]),
-            np.full(2, state[1]),
-            np.full(2, state[2]),
-            self.robot,
-            self.stds,
-            direction=np.array([1.0, -1.0]),
-        )[1]
-        worse = (turn != 0) & (pose < min(self.z, float(np.max(either))) - 1e-12)
-        return np.where((c < c_now) | worse, np.minimum(c, pose), c)
+        priced = c < c_now
+        if turn is not None:  # ... where it keeps less than turning either way from here could
+            here = [np.full(2, x) for x in state[:3]]
+            either = position_and_pose_clearance(
+                self.world, *here, self.robot, self.stds, direction=np.array([1.0, -1.0])
+            )[1]
+            priced = priced | ((turn != 0) & (pose < min(self.z, float(np.max(either))) - 1e-12))
+        return np.where(priced, np.minimum(c, pose), c)
 
     def candidates(self, u) -> np.ndarray:
         """The replacement controls searched: the ``n × n`` grid and the proposed ω at every speed."""
