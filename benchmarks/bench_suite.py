@@ -49,6 +49,8 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "lookahead refine 3": ([], {}, {"refine": 3}),
     "no rollout (2026-12-19)": ([], {}, {"rollout_steps": 0}),
     "rollout 10 steps": ([], {}, {"rollout_steps": 10}),
+    "one rollout lead (before 2026-12-24)": ([], {}, {"rollout_leads": (0,)}),
+    "rollout leads 0,2,4,6,8": ([], {}, {"rollout_leads": (0, 2, 4, 6, 8)}),
     "heading linear (2026-12-20)": ([], {}, {"heading_interp": "linear"}),
     "no last-resort check": ([], {}, {"safety": False}),
     "solve margin 0.19 m": ([], {"obstacle_margin": 0.19}, {}),

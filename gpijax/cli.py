@@ -93,6 +93,20 @@ def integer_arg(lo: int, hi: int):
     return parse
 
 
+def integer_list_arg(lo: int, hi: int):
+    """An argparse type: one or more comma-separated decimal integers, each in ``[lo, hi]``."""
+    one = integer_arg(lo, hi)
+
+    def parse(text: str) -> tuple[int, ...]:
+        parts = text.split(",")
+        if not text.strip() or any(not p.strip() for p in parts):
+            raise argparse.ArgumentTypeError(f"not a comma-separated list of integers: {text!r}")
+        return tuple(one(p.strip()) for p in parts)
+
+    parse.__name__ = "integer list"
+    return parse
+
+
 class _Parser(argparse.ArgumentParser):
     def __init__(self, *a, **kw):
         kw.setdefault("formatter_class", _HelpFormatter)
@@ -277,6 +291,7 @@ def _add_simulate(sub) -> None:
     from .settings import (
         DEFAULT_HEADING_INTERP,
         DEFAULT_REFINE,
+        DEFAULT_ROLLOUT_LEADS,
         DEFAULT_ROLLOUT_STEPS,
         DEFAULT_VALUE_READ,
         HEADING_INTERPS,
@@ -327,6 +342,15 @@ def _add_simulate(sub) -> None:
         metavar="N",
         help="GPI lookahead: price next errors beyond the grid by a pursuit rollout of at most N "
         f"steps (0: the value extension alone; default {DEFAULT_ROLLOUT_STEPS})",
+    )
+    sim.add_argument(
+        "--rollout-leads",
+        type=integer_list_arg(0, MAX_ROLLOUT_STEPS),
+        default=DEFAULT_ROLLOUT_LEADS,
+        metavar="L,..",
+        help="GPI lookahead: the rollout's pursuits, one per lead L (aim at the first reference "
+        "point at least L+1 steps ahead within reach), the cheapest kept (default "
+        f"{','.join(map(str, DEFAULT_ROLLOUT_LEADS))})",
     )
     sim.add_argument(
         "--refine",

@@ -47,7 +47,12 @@ on it alone:
       \tilde V_{t+1}(x') = \sum_{j<m} γ^j \big(ℓ_s(e_j) + u_jᵀ R u_j + c_{obs} b(p_j)\big)
       + γ^m\, \tilde V_{t+1+m}(e_m),
 
-  ``m`` the first step on the grid (or ``H``, with the value extension there). The extension's
+  ``m`` the first step on the grid (or ``H``, with the value extension there). With several
+  leads (``rollout_leads``) one pursuit runs per lead ``L``, aiming at the first reference point
+  at least ``L + 1`` steps ahead, and the cheapest of the rollouts prices the candidate: the
+  earliest meeting point is not always the cheapest way back (it is met head-on, with the heading
+  still to turn), and each base policy's cost is the cost of a feasible way back, so the least of
+  them is the better estimate (a rollout over several base heuristics). The extension's
   excess cost "as if it persisted" knows nothing of where the reference goes, so it pulls at
   the reference's present point; the rollout prices the way to meet it. Each is the price of
   one way back to the grid, and a candidate gets the cheaper of the two (as a rollout with
@@ -77,9 +82,11 @@ from .safety import CONTACT_PROBABILITY, SafetyCheck, normalized_clearance, posi
 from .settings import (
     DEFAULT_HEADING_INTERP,
     DEFAULT_REFINE,
+    DEFAULT_ROLLOUT_LEADS,
     DEFAULT_ROLLOUT_STEPS,
     DEFAULT_VALUE_READ,
     HEADING_INTERPS,
+    MAX_ROLLOUT_STEPS,
     VALUE_READS,
     SolverSettings,
 )
@@ -116,6 +123,10 @@ class LookupController:
         rollout_steps: lookahead only: price next errors off the grid by a rollout of at most this
             many steps (module docstring; 0: the value extension alone; the default
             :data:`~gpijax.settings.DEFAULT_ROLLOUT_STEPS` was chosen on the suite).
+        rollout_leads: the rollout's base policies, one pursuit per lead ``L`` (steps, ``L ≥ 0``):
+            it aims at the first reference point at least ``L + 1`` steps ahead within reach
+            (:meth:`base_control`); an off-grid candidate is priced by the cheapest of them
+            (:data:`~gpijax.settings.DEFAULT_ROLLOUT_LEADS`).
         heading_interp: lookahead only: how the value is read between heading nodes,
             ``"linear"`` (multilinear in all three errors) or ``"cubic"`` (Catmull-Rom in ``e_θ``,
             linear in position: :meth:`~gpijax.grid.ErrorGrid.cubic_heading`; the default
@@ -150,6 +161,7 @@ class LookupController:
         turning: bool | None = None,
         turn_direction: bool = False,
         rollout_steps: int = DEFAULT_ROLLOUT_STEPS,
+        rollout_leads: tuple[int, ...] = DEFAULT_ROLLOUT_LEADS,
         heading_interp: str = DEFAULT_HEADING_INTERP,
         value_read: str = DEFAULT_VALUE_READ,
     ):
@@ -220,6 +232,13 @@ class LookupController:
         if int(rollout_steps) < 0:
             raise ValueError(f"rollout_steps must be >= 0, got {rollout_steps}")
         self.rollout_steps = int(rollout_steps)
+        leads = tuple(int(L) for L in np.atleast_1d(rollout_leads))
+        if not leads or min(leads) < 0 or max(leads) > MAX_ROLLOUT_STEPS:
+            raise ValueError(
+                f"rollout_leads must be 1 or more steps in 0..{MAX_ROLLOUT_STEPS}, "
+                f"got {rollout_leads!r}"
+            )
+        self.rollout_leads = tuple(dict.fromkeys(leads))  # each base policy once, in order
         self.reset()
 
     def reset(self) -> None:
@@ -251,17 +270,21 @@ class LookupController:
                 v = v + (self.cost.tracking_cost(ex, ey, eth) - inner) / (1.0 - self.gamma)
         return v
 
-    def base_control(self, t: int, poses: np.ndarray) -> np.ndarray:
+    def base_control(self, t: int, poses: np.ndarray, lead=0) -> np.ndarray:
         """The rollout's pursuit controls ``(n, 2)`` for ``poses`` ``(n, 3)`` at step ``t``.
 
-        The aim is the first reference point ``r_{t+k}`` (k = 1..T) within reach: at most
-        ``k Δ v_max`` away, less the steps of turning in place towards it at ``ω_max``
-        (the closest to reach when none is). With ``δ`` the heading error to the aim,
-        ``ω = clip(δ/Δ)`` and ``v = clip(v_max max(cos δ, 0))``.
+        The aim is the first reference point ``r_{t+k}`` (``k = L+1..L+T``, ``L`` the pose's
+        ``lead``: an int, or one per pose) within reach: at most ``k Δ v_max`` away, less the
+        steps of turning in place towards it at ``ω_max`` (the closest to reach when none is).
+        With ``δ`` the heading error to the aim, ``ω = clip(δ/Δ)`` and
+        ``v = clip(v_max max(cos δ, 0))``. A lead aims further along the reference, so the
+        pursuit meets it later and from further behind, with more time to fall in with its
+        heading.
         """
         ref, T, dt = self.table.reference, self.T, self.dt
         (v_lo, w_lo), (v_hi, w_hi) = self._u_lo, self._u_hi
         n = len(poses)
+        lead = np.broadcast_to(np.asarray(lead, dtype=np.int64), (n,))
         aim = np.zeros((n, 2))
         best = np.full(n, np.inf)  # the least slack so far, for poses with no point in reach
         open_ = np.arange(n)  # poses whose aim is not found yet
@@ -271,11 +294,12 @@ class LookupController:
         while lo <= T and len(open_):
             k = np.arange(lo, min(T, 2 * lo + 14) + 1)
             lo = int(k[-1]) + 1
-            d = ref[(t + k) % T, :2][None, :, :] - poses[open_, None, :2]  # (m, K, 2)
+            kk = k[None, :] + lead[open_, None]  # (m, K): steps to each point
+            d = ref[(t + kk) % T, :2] - poses[open_, None, :2]  # (m, K, 2)
             dist = np.hypot(d[..., 0], d[..., 1])
             delta = np.abs(wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - poses[open_, None, 2]))
             turn = delta / max(w_hi * dt, 1e-9)
-            slack = dist - dt * v_hi * np.clip(k[None, :] - turn, 0.0, None)
+            slack = dist - dt * v_hi * np.clip(kk - turn, 0.0, None)
             hit = (slack <= 0).any(axis=1)
             rows = np.arange(len(open_))
             aim[open_[hit]] = d[rows[hit], np.argmax(slack[hit] <= 0, axis=1)]
@@ -290,10 +314,13 @@ class LookupController:
         return np.stack([v, w], axis=-1)
 
     def rollout_value(self, t: int, poses: np.ndarray) -> np.ndarray:
-        """``Ṽ_t`` of the poses ``(n, 3)`` at step ``t`` by the truncated rollout of
-        :meth:`base_control` (module docstring): the grid's value where the error is on it."""
+        """``Ṽ_t`` of the poses ``(n, 3)`` at step ``t`` by the truncated rollouts of
+        :meth:`base_control`, one per lead of ``rollout_leads``, the cheapest kept (module
+        docstring): the grid's value where the error is on it."""
         ref, T, g = self.table.reference, self.T, self.grid
-        x = np.array(poses, dtype=float)
+        n, leads = len(poses), self.rollout_leads
+        x = np.tile(np.asarray(poses, dtype=float), (len(leads), 1))  # lead-major
+        lead = np.repeat(np.asarray(leads, dtype=np.int64), n)
         total = np.zeros(len(x))
         disc = 1.0  # γ^j: every pose still rolling is at step j
         live = np.arange(len(x))
@@ -308,14 +335,14 @@ class LookupController:
             live, x_l, e = live[~done], x[live[~done]], e[~done]
             if not len(live):
                 break
-            u = self.base_control(tau, x_l)
+            u = self.base_control(tau, x_l, lead[live])
             stage = self.cost.tracking_cost(e[:, 0], e[:, 1], e[:, 2]) + (u**2) @ self.R
             if self.guard and self.guard_z > 0:
                 stage = stage + self.obstacle_cost * self.barrier(x_l[:, 0], x_l[:, 1])
             total[live] += disc * stage
             disc *= self.gamma
             x[live] = unicycle_step(x_l, u, self.dt)
-        return total
+        return total.reshape(len(leads), n).min(axis=0)
 
     def barrier(
         self, px: np.ndarray, py: np.ndarray, walls: bool = True, state=None, theta=None

@@ -36,6 +36,7 @@ from .flags import field_specs
 from .settings import (
     DEFAULT_HEADING_INTERP,
     DEFAULT_REFINE,
+    DEFAULT_ROLLOUT_LEADS,
     DEFAULT_ROLLOUT_STEPS,
     DEFAULT_VALUE_READ,
     SolverSettings,
@@ -198,6 +199,7 @@ def _make_gpi(scenario, options):
         extend=options.extend,
         guard=options.guard,
         rollout_steps=getattr(options, "rollout_steps", DEFAULT_ROLLOUT_STEPS),
+        rollout_leads=getattr(options, "rollout_leads", DEFAULT_ROLLOUT_LEADS),
         refine=getattr(options, "refine", DEFAULT_REFINE),
         heading_interp=getattr(options, "heading_interp", DEFAULT_HEADING_INTERP),
         value_read=getattr(options, "value_read", DEFAULT_VALUE_READ),

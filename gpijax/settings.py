@@ -30,6 +30,11 @@ DEFAULT_LOOKUP_MODE = "lookahead"
 #: The lookahead's rollout off the grid: at most this many pursuit steps
 #: (:class:`~gpijax.lookup.LookupController` ``rollout_steps``, ``--rollout-steps``; 0: none).
 DEFAULT_ROLLOUT_STEPS = 20
+#: The rollout's base policies (``rollout_leads``, ``--rollout-leads``): one pursuit per lead L,
+#: aiming at the first reference point at least L + 1 steps ahead that it can reach; an off-grid
+#: candidate is priced by the cheapest of them (``(0,)``: the single earliest-meeting pursuit, the
+#: default before 2026-12-24; ``(0, 3, 6)`` chosen on the suite).
+DEFAULT_ROLLOUT_LEADS = (0, 3, 6)
 #: The lookahead's local refinement (``refine``, ``--refine``): after the table's controls, the
 #: ``(2k - 1)²`` controls within ``(k - 1)/k`` of a table step around the best (1: none; 5 chosen
 #: on the suite, 2026-12-24).

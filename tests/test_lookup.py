@@ -164,13 +164,17 @@ def test_off_grid_robot_does_not_park_facing_a_disc():
     # the guard's price of the turning in place a pose needs does the same job on its own
     n_turning, _ = parked(LookupController(tab, guard_ahead=0.0, rollout_steps=0))
     assert n_turning == 0
-    # and so does the rollout, which prices the barrier along the way back to the grid
-    n_rollout, _ = parked(LookupController(tab, **myopic))
+    # and so does the rollout, which prices the barrier along the way back to the grid (the
+    # single pursuit it was introduced with; with the default's three leads alone the robot
+    # comes to 0.196 m and stops there one step to turn before it goes round, which the guard's
+    # price of turning, on by default, forbids)
+    n_rollout, _ = parked(LookupController(tab, rollout_leads=(0,), **myopic))
     assert n_rollout == 0
 
 
-def _pursuit_by_hand(ctrl, t, pose):
-    """The rollout's base control for one pose, in plain Python (the docstring's rule)."""
+def _pursuit_by_hand(ctrl, t, pose, lead=0):
+    """The rollout's base control for one pose, in plain Python (the docstring's rule): the
+    first point ``r_{t+k}``, ``k = lead+1..lead+T``, within reach."""
     ref, T, dt = ctrl.table.reference, ctrl.T, ctrl.dt
     (v_lo, w_lo), (v_hi, w_hi) = ctrl.table.controls.min(0), ctrl.table.controls.max(0)
 
@@ -178,7 +182,7 @@ def _pursuit_by_hand(ctrl, t, pose):
         return (a + math.pi) % (2 * math.pi) - math.pi
 
     best = None
-    for k in range(1, T + 1):
+    for k in range(lead + 1, lead + T + 1):
         ax, ay = ref[(t + k) % T, 0] - pose[0], ref[(t + k) % T, 1] - pose[1]
         turn = abs(wrap(math.atan2(ay, ax) - pose[2])) / (w_hi * dt)
         slack = math.hypot(ax, ay) - dt * v_hi * max(k - turn, 0.0)
@@ -193,8 +197,9 @@ def _pursuit_by_hand(ctrl, t, pose):
     return v, w
 
 
-def _rollout_by_hand(ctrl, t, pose, steps):
-    """Truncated rollout of the pursuit from ``pose`` at step ``t``, one pose at a time."""
+def _rollout_by_hand(ctrl, t, pose, steps, lead=0):
+    """Truncated rollout of the pursuit (with ``lead``) from ``pose`` at step ``t``, one pose
+    at a time."""
     ref, T, g, c = ctrl.table.reference, ctrl.T, ctrl.grid, ctrl.cost
     x, total, disc = [float(a) for a in pose], 0.0, 1.0
     for j in range(steps + 1):
@@ -202,7 +207,7 @@ def _rollout_by_hand(ctrl, t, pose, steps):
         e = np.array([x[0] - r[0], x[1] - r[1], (x[2] - r[2] + math.pi) % (2 * math.pi) - math.pi])
         if (abs(e[0]) <= g.extent and abs(e[1]) <= g.extent) or j == steps:
             return total + disc * float(ctrl.extended_value((t + j) % T, e[None])[0])
-        v, w = _pursuit_by_hand(ctrl, (t + j) % T, x)
+        v, w = _pursuit_by_hand(ctrl, (t + j) % T, x, lead)
         cc = 1.0 - math.cos(e[2])
         stage = c.Q[0] * e[0] ** 2 + c.Q[1] * e[1] ** 2 + c.q * cc**2 + 2 * c.qh * cc
         stage += c.qn * math.sqrt(e[0] ** 2 + e[1] ** 2 + 2 * cc) + c.R[0] * v**2 + c.R[1] * w**2
@@ -241,7 +246,7 @@ def test_pursuit_base_control_by_hand(policy):
 def test_rollout_value_by_hand(policy, steps):
     """Far poses: the vectorised rollout against a pose-at-a-time loop of the same rule."""
     s, tab = policy
-    ctrl = LookupController(tab, rollout_steps=steps, guard=False)
+    ctrl = LookupController(tab, rollout_steps=steps, guard=False, rollout_leads=(0,))
     rng = np.random.default_rng(steps)
     ref = tab.reference[3]
     poses = np.column_stack(
@@ -250,6 +255,50 @@ def test_rollout_value_by_hand(policy, steps):
     got = ctrl.rollout_value(3, poses)
     want = [_rollout_by_hand(ctrl, 3, p, steps) for p in poses]
     np.testing.assert_allclose(got, want, rtol=1e-9)
+
+
+def test_pursuit_with_a_lead_by_hand(policy):
+    """Per-pose leads: each pose's control is the hand rule with its own lead; a lead of 0 is
+    the plain pursuit, and a lead never aims at a point sooner than its own."""
+    s, tab = policy
+    ctrl = LookupController(tab, rollout_steps=20)
+    rng = np.random.default_rng(5)
+    poses = np.column_stack([rng.uniform(-2.8, 2.8, (30, 2)), rng.uniform(-np.pi, np.pi, 30)])
+    leads = rng.integers(0, 9, 30)
+    want = np.array(
+        [_pursuit_by_hand(ctrl, 7, p, int(L)) for p, L in zip(poses, leads, strict=True)]
+    )
+    np.testing.assert_allclose(ctrl.base_control(7, poses, leads), want, atol=1e-12)
+    np.testing.assert_array_equal(ctrl.base_control(7, poses, 0), ctrl.base_control(7, poses))
+    # dead ahead of the reference's next point: lead 0 drives straight at it; a lead of T
+    # aims at the same point one period later: the same control
+    r = tab.reference[8]
+    ahead = np.array([[r[0] - 0.3, r[1], 0.0]])
+    np.testing.assert_array_equal(
+        ctrl.base_control(7, ahead, ctrl.T), ctrl.base_control(7, ahead, 0)
+    )
+
+
+@pytest.mark.parametrize("leads", [(0, 3, 6), (4,), (6, 0, 6)])
+def test_rollout_with_several_leads_is_the_cheapest(policy, leads):
+    """The rollout over several base policies is the least of the single-lead rollouts, each
+    checked against the pose-at-a-time loop."""
+    s, tab = policy
+    ctrl = LookupController(tab, rollout_steps=8, guard=False, rollout_leads=leads)
+    assert ctrl.rollout_leads == tuple(dict.fromkeys(leads))
+    rng = np.random.default_rng(11)
+    ref = tab.reference[2]
+    poses = np.column_stack(
+        [ref[0] + rng.uniform(-3, 3, 20), ref[1] + rng.uniform(-3, 3, 20), rng.uniform(-3, 3, 20)]
+    )
+    want = np.min([[_rollout_by_hand(ctrl, 2, p, 8, L) for p in poses] for L in leads], axis=0)
+    np.testing.assert_allclose(ctrl.rollout_value(2, poses), want, rtol=1e-9)
+
+
+@pytest.mark.parametrize("leads", [(), (-1,), (0, -2), (10**6,)])
+def test_rollout_leads_must_be_step_counts(policy, leads):
+    with pytest.raises(ValueError, match="rollout_leads"):
+        LookupController(policy[1], rollout_leads=leads)
 
 
 def test_rollout_is_the_solved_value_on_the_grid(policy):
