@@ -51,6 +51,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "rollout 10 steps": ([], {}, {"rollout_steps": 10}),
     "one rollout lead (before 2026-12-24)": ([], {}, {"rollout_leads": (0,)}),
     "rollout leads 0,2,4,6,8": ([], {}, {"rollout_leads": (0, 2, 4, 6, 8)}),
+    "plain pursuit in the rollout (before 2026-12-24)": ([], {}, {"rollout_speeds": (1.0,)}),
     "heading linear (2026-12-20)": ([], {}, {"heading_interp": "linear"}),
     "no last-resort check": ([], {}, {"safety": False}),
     "solve margin 0.19 m": ([], {"obstacle_margin": 0.19}, {}),

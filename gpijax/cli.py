@@ -93,17 +93,16 @@ def integer_arg(lo: int, hi: int):
     return parse
 
 
-def integer_list_arg(lo: int, hi: int):
-    """An argparse type: one or more comma-separated decimal integers, each in ``[lo, hi]``."""
-    one = integer_arg(lo, hi)
+def list_arg(one, what: str):
+    """An argparse type: one or more comma-separated values, each parsed by ``one``."""
 
-    def parse(text: str) -> tuple[int, ...]:
+    def parse(text: str) -> tuple:
         parts = text.split(",")
         if not text.strip() or any(not p.strip() for p in parts):
-            raise argparse.ArgumentTypeError(f"not a comma-separated list of integers: {text!r}")
+            raise argparse.ArgumentTypeError(f"not a comma-separated list of {what}: {text!r}")
         return tuple(one(p.strip()) for p in parts)
 
-    parse.__name__ = "integer list"
+    parse.__name__ = f"{what} list"
     return parse
 
 
@@ -292,6 +291,7 @@ def _add_simulate(sub) -> None:
         DEFAULT_HEADING_INTERP,
         DEFAULT_REFINE,
         DEFAULT_ROLLOUT_LEADS,
+        DEFAULT_ROLLOUT_SPEEDS,
         DEFAULT_ROLLOUT_STEPS,
         DEFAULT_VALUE_READ,
         HEADING_INTERPS,
@@ -345,12 +345,21 @@ def _add_simulate(sub) -> None:
     )
     sim.add_argument(
         "--rollout-leads",
-        type=integer_list_arg(0, MAX_ROLLOUT_STEPS),
+        type=list_arg(integer_arg(0, MAX_ROLLOUT_STEPS), "integers"),
         default=DEFAULT_ROLLOUT_LEADS,
         metavar="L,..",
         help="GPI lookahead: the rollout's pursuits, one per lead L (aim at the first reference "
         "point at least L+1 steps ahead within reach), the cheapest kept (default "
         f"{','.join(map(str, DEFAULT_ROLLOUT_LEADS))})",
+    )
+    sim.add_argument(
+        "--rollout-speeds",
+        type=list_arg(number_arg(0.0, 1.0), "numbers"),
+        default=DEFAULT_ROLLOUT_SPEEDS,
+        metavar="F,..",
+        help="GPI lookahead: the fractions of its speed the rollout's pursuit may slow to, the "
+        "fastest whose next position is clearest of the guard's margin kept (1: the plain "
+        f"pursuit; default {','.join(f'{f:g}' for f in DEFAULT_ROLLOUT_SPEEDS)})",
     )
     sim.add_argument(
         "--refine",

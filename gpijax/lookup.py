@@ -37,7 +37,8 @@ on it alone:
   pushes it in;
 - **rollout** (``rollout_steps=H > 0``, the default): a next error off the grid is also priced
   by a truncated rollout: from the noise-free next pose, a pursuit base policy (turn towards the first
-  reference point it can reach in time at full speed, drive at ``v_max cos δ``) is run noise-free
+  reference point it can reach in time at full speed, drive at ``v_max cos δ``, slowed where that
+  would drive into the guard's margin: ``rollout_speeds``) is run noise-free
   for at most ``H`` steps, summing the discounted stage costs
   ``ℓ_s(e_j) + u_jᵀ R u_j + c_{obs} b(p_j)`` until the error enters the grid, where the solved
   value takes over:
@@ -83,6 +84,7 @@ from .settings import (
     DEFAULT_HEADING_INTERP,
     DEFAULT_REFINE,
     DEFAULT_ROLLOUT_LEADS,
+    DEFAULT_ROLLOUT_SPEEDS,
     DEFAULT_ROLLOUT_STEPS,
     DEFAULT_VALUE_READ,
     HEADING_INTERPS,
@@ -127,6 +129,10 @@ class LookupController:
             it aims at the first reference point at least ``L + 1`` steps ahead within reach
             (:meth:`base_control`); an off-grid candidate is priced by the cheapest of them
             (:data:`~gpijax.settings.DEFAULT_ROLLOUT_LEADS`).
+        rollout_speeds: with the guard on, the fractions of the pursuit's speed it may slow to
+            (each in ``[0, 1]``): each step takes the fastest whose next position is clearest of
+            the guard's margin (:meth:`base_control`; ``(1.0,)``: the plain pursuit;
+            :data:`~gpijax.settings.DEFAULT_ROLLOUT_SPEEDS`).
         heading_interp: lookahead only: how the value is read between heading nodes,
             ``"linear"`` (multilinear in all three errors) or ``"cubic"`` (Catmull-Rom in ``e_θ``,
             linear in position: :meth:`~gpijax.grid.ErrorGrid.cubic_heading`; the default
@@ -162,6 +168,7 @@ class LookupController:
         turn_direction: bool = False,
         rollout_steps: int = DEFAULT_ROLLOUT_STEPS,
         rollout_leads: tuple[int, ...] = DEFAULT_ROLLOUT_LEADS,
+        rollout_speeds: tuple[float, ...] = DEFAULT_ROLLOUT_SPEEDS,
         heading_interp: str = DEFAULT_HEADING_INTERP,
         value_read: str = DEFAULT_VALUE_READ,
     ):
@@ -239,6 +246,13 @@ class LookupController:
                 f"got {rollout_leads!r}"
             )
         self.rollout_leads = tuple(dict.fromkeys(leads))  # each base policy once, in order
+        speeds = np.atleast_1d(np.asarray(rollout_speeds, dtype=float))
+        if not len(speeds) or not np.all((speeds >= 0) & (speeds <= 1)):
+            raise ValueError(
+                f"rollout_speeds must be 1 or more fractions in [0, 1], got {rollout_speeds!r}"
+            )
+        # fastest first: the first clearest speed is the fastest of them
+        self.rollout_speeds = tuple(sorted(set(speeds.tolist()), reverse=True))
         self.reset()
 
     def reset(self) -> None:
@@ -279,7 +293,11 @@ class LookupController:
         With ``δ`` the heading error to the aim, ``ω = clip(δ/Δ)`` and
         ``v = clip(v_max max(cos δ, 0))``. A lead aims further along the reference, so the
         pursuit meets it later and from further behind, with more time to fall in with its
-        heading.
+        heading. With the guard on, the speed is then ``f v`` for the largest ``f`` of
+        ``rollout_speeds`` whose noise-free next position has the least barrier ``b``
+        (``v = 0`` keeps the position): the pursuit slows rather than drive into the margin the
+        guard forbids (without it, a pursuit that turns from a corner drives along the wall it
+        is turning away from, and the rollout prices turning slower as cheaper).
         """
         ref, T, dt = self.table.reference, self.T, self.dt
         (v_lo, w_lo), (v_hi, w_hi) = self._u_lo, self._u_hi
@@ -311,7 +329,29 @@ class LookupController:
         delta = wrap_angle(np.arctan2(aim[:, 1], aim[:, 0]) - poses[:, 2])
         w = np.clip(delta / dt, w_lo, w_hi)
         v = np.clip(v_hi * np.maximum(np.cos(delta), 0.0), v_lo, v_hi)
+        if self.guard and self.guard_z > 0 and self.rollout_speeds != (1.0,):
+            v = self._safe_speed(poses, v)
         return np.stack([v, w], axis=-1)
+
+    def _safe_speed(self, poses: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The fastest of ``f v`` (``f`` in ``rollout_speeds``, fastest first) whose next
+        position has the least barrier; only poses whose first speed meets the margin try more."""
+        out = np.zeros_like(v)
+        best = np.full(len(v), np.inf)
+        todo = np.arange(len(v))  # poses still meeting the margin at every speed tried
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        for f in self.rollout_speeds:
+            vf = f * v[todo]
+            b = self.barrier(
+                poses[todo, 0] + self.dt * vf * c[todo], poses[todo, 1] + self.dt * vf * s[todo]
+            )
+            better = b < best[todo]  # strict: ties keep the faster
+            out[todo[better]] = vf[better]
+            best[todo[better]] = b[better]
+            todo = todo[best[todo] > 0]
+            if not len(todo):
+                break
+        return out
 
     def rollout_value(self, t: int, poses: np.ndarray) -> np.ndarray:
         """``Ṽ_t`` of the poses ``(n, 3)`` at step ``t`` by the truncated rollouts of

@@ -35,6 +35,10 @@ DEFAULT_ROLLOUT_STEPS = 20
 #: candidate is priced by the cheapest of them (``(0,)``: the single earliest-meeting pursuit, the
 #: default before 2026-12-24; ``(0, 3, 6)`` chosen on the suite).
 DEFAULT_ROLLOUT_LEADS = (0, 3, 6)
+#: The speeds the rollout's pursuit may slow to, as fractions of its own speed
+#: (``rollout_speeds``, ``--rollout-speeds``): each step takes the fastest whose next position is
+#: clearest of the guard's margin (``(1.0,)``: the plain pursuit, before 2026-12-24).
+DEFAULT_ROLLOUT_SPEEDS = (1.0, 0.75, 0.5, 0.25, 0.0)
 #: The lookahead's local refinement (``refine``, ``--refine``): after the table's controls, the
 #: ``(2k - 1)²`` controls within ``(k - 1)/k`` of a table step around the best (1: none; 5 chosen
 #: on the suite, 2026-12-24).

@@ -103,6 +103,8 @@ ARG_CASES = [
     ("--rollout-leads", ["simulate", "--rollout-leads", "0,-3"]),
     ("--rollout-leads", ["simulate", "--rollout-leads", "0,,3"]),
     ("--rollout-leads", ["simulate", "--rollout-leads", "three"]),
+    ("--rollout-speeds", ["simulate", "--rollout-speeds", "1,1.5"]),
+    ("--rollout-speeds", ["simulate", "--rollout-speeds", "1,nan"]),
     ("--heading-interp", ["simulate", "--heading-interp", "spline"]),
     ("--seeds", ["simulate", "--seeds", "nan"]),
     ("--controller", ["simulate", "--controller", "magic"]),

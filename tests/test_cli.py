@@ -214,6 +214,19 @@ def test_rollout_leads_flag_reaches_the_lookup():
     assert ctrl.rollout_leads == (0, 4, 9)
 
 
+def test_rollout_speeds_flag_reaches_the_lookup():
+    from gpijax.cli import build_parser, make_controller
+    from gpijax.scenario import Scenario
+    from gpijax.settings import DEFAULT_ROLLOUT_SPEEDS
+
+    s = Scenario()
+    argv = ["simulate", "--controller", "gpi", "--res", "5x5x8", "--controls", "3x3"]
+    ctrl = make_controller(build_parser().parse_args(argv), s)
+    assert ctrl.rollout_speeds == DEFAULT_ROLLOUT_SPEEDS
+    ctrl = make_controller(build_parser().parse_args(argv + ["--rollout-speeds", "0.5,1"]), s)
+    assert ctrl.rollout_speeds == (1.0, 0.5)  # fastest first
+
+
 def test_refine_flag_reaches_the_lookup():
     from gpijax.cli import build_parser, make_controller
     from gpijax.scenario import Scenario
@@ -235,7 +248,7 @@ def test_refine_flag_reaches_the_lookup():
 OTHER_FLAGS = {
     "simulate": {
         "-h", "--help", "--controller", "--scenario", "--preset", "--set", "--seeds", "--json",
-        "--plot", "--animate", "--policy", "--lookup", "--no-extend", "--no-guard", "--rollout-steps", "--rollout-leads", "--refine", "--heading-interp", "--value-read",
+        "--plot", "--animate", "--policy", "--lookup", "--no-extend", "--no-guard", "--rollout-steps", "--rollout-leads", "--rollout-speeds", "--refine", "--heading-interp", "--value-read",
         "--devices",
         "--max-memory", "--quiet",
     },

@@ -194,6 +194,17 @@ def _pursuit_by_hand(ctrl, t, pose, lead=0):
     delta = wrap(math.atan2(best[1], best[0]) - pose[2])
     w = min(max(delta / dt, w_lo), w_hi)
     v = min(max(v_hi * max(math.cos(delta), 0.0), v_lo), v_hi)
+    if ctrl.guard and ctrl.guard_z > 0 and ctrl.rollout_speeds != (1.0,):
+        # the fastest of the slower speeds whose next position has the least barrier (the
+        # barrier itself is the guard's, tested on its own)
+        least, speed = math.inf, 0.0
+        for f in sorted(ctrl.rollout_speeds, reverse=True):
+            p = np.array([pose[0] + dt * f * v * math.cos(pose[2])])
+            q = np.array([pose[1] + dt * f * v * math.sin(pose[2])])
+            b = float(ctrl.barrier(p, q)[0])
+            if b < least:
+                least, speed = b, f * v
+        v = speed
     return v, w
 
 
@@ -277,6 +288,46 @@ def test_pursuit_with_a_lead_by_hand(policy):
     np.testing.assert_array_equal(
         ctrl.base_control(7, ahead, ctrl.T), ctrl.base_control(7, ahead, 0)
     )
+
+
+def test_the_rollouts_pursuit_slows_short_of_the_margin(policy):
+    """With the guard on, the pursuit's speed is the fastest of its fractions whose next position
+    is clearest: never faster than the plain pursuit, never nearer the margin, the same where the
+    plain pursuit's next position is clear, and by hand on a pose beside the right wall."""
+    s, tab = policy
+    safe = LookupController(tab, rollout_speeds=(1.0, 0.5, 0.0))
+    plain = LookupController(tab, rollout_speeds=(1.0,))
+    rng = np.random.default_rng(8)
+    poses = np.column_stack([rng.uniform(-2.9, 2.9, (400, 2)), rng.uniform(-np.pi, np.pi, 400)])
+    us, up = safe.base_control(4, poses), plain.base_control(4, poses)
+    np.testing.assert_array_equal(us[:, 1], up[:, 1])  # the turn is the pursuit's
+    assert np.all(us[:, 0] <= up[:, 0])
+
+    def next_barrier(u):
+        p = poses[:, :2] + safe.dt * u[:, :1] * np.column_stack(
+            [np.cos(poses[:, 2]), np.sin(poses[:, 2])]
+        )
+        return safe.barrier(p[:, 0], p[:, 1])
+
+    bs, bp = next_barrier(us), next_barrier(up)
+    assert np.all(bs <= bp)
+    np.testing.assert_array_equal(us[bp == 0, 0], up[bp == 0, 0])
+    assert np.any(us[:, 0] < up[:, 0])  # the case arises among these poses
+    want = np.array([_pursuit_by_hand(safe, 4, p) for p in poses])
+    np.testing.assert_allclose(us, want, atol=1e-12)
+    # by hand: 0.15 m from the right wall (x = +3, inside the guard's margin), heading π/4: the
+    # plain pursuit drives towards the wall; every slower speed but 0 ends nearer it, so the
+    # pursuit turns in place
+    pose = np.array([[s.world.workspace[1] - 0.15, 0.0, np.pi / 4]])
+    assert safe.guard_margin > 0.15
+    assert plain.base_control(4, pose)[0, 0] > 0  # the premise
+    assert safe.base_control(4, pose)[0, 0] == 0.0
+
+
+def test_rollout_speeds_must_be_fractions(policy):
+    for bad in [(), (1.5,), (-0.1, 1.0)]:
+        with pytest.raises(ValueError, match="rollout_speeds"):
+            LookupController(policy[1], rollout_speeds=bad)
 
 
 @pytest.mark.parametrize("leads", [(0, 3, 6), (4,), (6, 0, 6)])
