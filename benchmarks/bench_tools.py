@@ -225,6 +225,8 @@ def bench_latency(quick: bool) -> dict:
     for name, kw in (
         ("lookup-lookahead", {}),
         ("lookup-lookahead no rollout", {"rollout_steps": 0}),
+        # the rollout of before 2026-12-24: one pursuit, never slowed
+        ("lookup-lookahead one plain pursuit", {"rollout_leads": (0,), "rollout_speeds": (1.0,)}),
     ):
         runs.append((corner, name, LookupController(ctab, "lookahead", **kw)))
     for sc, name, c in runs:
@@ -239,6 +241,7 @@ def bench_latency(quick: bool) -> dict:
                 "steps": len(ms),
                 "step_ms_median": float(np.median(ms)),
                 "step_ms_p95": float(np.percentile(ms, 95)),
+                "step_ms_mean": float(np.mean(ms)),
                 "first20_ms_mean": float(np.mean(first)),
             }
         )
