@@ -269,7 +269,7 @@ def test_rollout_value_by_hand(policy, steps):
 
 
 def test_pursuit_with_a_lead_by_hand(policy):
-    """Per-pose leads: each pose's control is the hand rule with its own lead; a lead of 0 is
+    """Leads: each pose's control is the hand rule with its lead; a lead of 0 is
     the plain pursuit, and a lead never aims at a point sooner than its own."""
     s, tab = policy
     ctrl = LookupController(tab, rollout_steps=20)
@@ -279,7 +279,10 @@ def test_pursuit_with_a_lead_by_hand(policy):
     want = np.array(
         [_pursuit_by_hand(ctrl, 7, p, int(L)) for p, L in zip(poses, leads, strict=True)]
     )
-    np.testing.assert_allclose(ctrl.base_control(7, poses, leads), want, atol=1e-12)
+    got = np.array(
+        [ctrl.base_control(7, p[None], int(L))[0] for p, L in zip(poses, leads, strict=True)]
+    )
+    np.testing.assert_allclose(got, want, atol=1e-12)
     np.testing.assert_array_equal(ctrl.base_control(7, poses, 0), ctrl.base_control(7, poses))
     # dead ahead of the reference's next point: lead 0 drives straight at it; a lead of T
     # aims at the same point one period later: the same control
