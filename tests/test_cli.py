@@ -201,30 +201,25 @@ def test_rollout_steps_flag_reaches_the_lookup():
     assert ctrl.rollout_steps == 0
 
 
-def test_rollout_leads_flag_reaches_the_lookup():
+@pytest.mark.parametrize(
+    "flag, attr, default, text, want",
+    [
+        ("--rollout-leads", "rollout_leads", "DEFAULT_ROLLOUT_LEADS", "0, 4,9", (0, 4, 9)),
+        # kept fastest first
+        ("--rollout-speeds", "rollout_speeds", "DEFAULT_ROLLOUT_SPEEDS", "0.5,1", (1.0, 0.5)),
+    ],
+)
+def test_rollout_list_flags_reach_the_lookup(flag, attr, default, text, want):
+    from gpijax import settings
     from gpijax.cli import build_parser, make_controller
     from gpijax.scenario import Scenario
-    from gpijax.settings import DEFAULT_ROLLOUT_LEADS
 
     s = Scenario()
     argv = ["simulate", "--controller", "gpi", "--res", "5x5x8", "--controls", "3x3"]
     ctrl = make_controller(build_parser().parse_args(argv), s)
-    assert ctrl.rollout_leads == DEFAULT_ROLLOUT_LEADS
-    ctrl = make_controller(build_parser().parse_args(argv + ["--rollout-leads", "0, 4,9"]), s)
-    assert ctrl.rollout_leads == (0, 4, 9)
-
-
-def test_rollout_speeds_flag_reaches_the_lookup():
-    from gpijax.cli import build_parser, make_controller
-    from gpijax.scenario import Scenario
-    from gpijax.settings import DEFAULT_ROLLOUT_SPEEDS
-
-    s = Scenario()
-    argv = ["simulate", "--controller", "gpi", "--res", "5x5x8", "--controls", "3x3"]
-    ctrl = make_controller(build_parser().parse_args(argv), s)
-    assert ctrl.rollout_speeds == DEFAULT_ROLLOUT_SPEEDS
-    ctrl = make_controller(build_parser().parse_args(argv + ["--rollout-speeds", "0.5,1"]), s)
-    assert ctrl.rollout_speeds == (1.0, 0.5)  # fastest first
+    assert getattr(ctrl, attr) == getattr(settings, default)
+    ctrl = make_controller(build_parser().parse_args(argv + [flag, text]), s)
+    assert getattr(ctrl, attr) == want
 
 
 def test_refine_flag_reaches_the_lookup():
