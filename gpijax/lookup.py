@@ -239,8 +239,9 @@ class LookupController:
         if int(rollout_steps) < 0:
             raise ValueError(f"rollout_steps must be >= 0, got {rollout_steps}")
         self.rollout_steps = int(rollout_steps)
-        leads = tuple(int(L) for L in np.atleast_1d(rollout_leads))
-        if not leads or min(leads) < 0 or max(leads) > MAX_ROLLOUT_STEPS:
+        raw = np.atleast_1d(np.asarray(rollout_leads, dtype=float))
+        leads = tuple(int(L) for L in raw if np.isfinite(L) and L == int(L))  # whole steps
+        if len(leads) != len(raw) or not leads or min(leads) < 0 or max(leads) > MAX_ROLLOUT_STEPS:
             raise ValueError(
                 f"rollout_leads must be 1 or more steps in 0..{MAX_ROLLOUT_STEPS}, "
                 f"got {rollout_leads!r}"

@@ -349,7 +349,7 @@ def test_rollout_with_several_leads_is_the_cheapest(policy, leads):
     np.testing.assert_allclose(ctrl.rollout_value(2, poses), want, rtol=1e-9)
 
 
-@pytest.mark.parametrize("leads", [(), (-1,), (0, -2), (10**6,)])
+@pytest.mark.parametrize("leads", [(), (-1,), (0, -2), (10**6,), (0, 2.5), (float("nan"),)])
 def test_rollout_leads_must_be_step_counts(policy, leads):
     with pytest.raises(ValueError, match="rollout_leads"):
         LookupController(policy[1], rollout_leads=leads)
