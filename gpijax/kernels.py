@@ -16,9 +16,10 @@ slice's displacement δ (which depends on (t, θ, v), not on i) is ``i + s`` in 
 *position* ``p = i + o`` at fraction f, and rows only depend on the clamped mean
 ``clip(p + f, 0, n − 1)``. So one axis step is: the rows of the ``n + 1`` positions
 ``p = 0..n`` applied as a short band with per-position weights (``F_p = Σ_d W_{p,d} A_{p+d}``),
-the ends repeated (every ``p ≤ 0`` is the clamped lower row, every ``p ≥ n`` the upper one),
-and a single shifted slice ``out_i = F_{i+o}`` (a scalar ``dynamic_slice``, no gather). Edge
-nodes are exact: their rows are the rows of the clamped positions. The periodic θ axis is one
+and each node's clamped position taken from it, ``out_i = F_{clip(i + o, 0, n)}`` (every
+``p ≤ 0`` is the clamped lower row, every ``p ≥ n`` the upper one; XLA fuses the band into the
+take, so only the n rows the nodes read are computed). Edge nodes are exact: their rows are the
+rows of the clamped positions. The periodic θ axis is one
 band over the union of the ω stencils, shared by every θ node (``θ̄' = θ + Δ ω + α_t − α_{t+1}``).
 
 Layout: ``V`` and policies are ``(T, NTH, NX, NY)`` inside the solver (θ outermost in a slice,
@@ -100,8 +101,6 @@ class KernelShape:
     gamma: float
     x_dmin: int
     y_dmin: int
-    x_reach: int  # most |o| + 1 along x
-    y_reach: int
     x_taps_major: bool = True  # the layout of each axis's band (TAPS_MAJOR_MAX)
     y_taps_major: bool = True
     v_block: int = V_BLOCK
@@ -109,9 +108,9 @@ class KernelShape:
 
 def _bounded_rows(
     disp: np.ndarray, ax: AxisSpec, node_rows: bool = True
-) -> tuple[BandRows, int, int, bool]:
+) -> tuple[BandRows, int, bool]:
     """Rows of a bounded axis for displacements ``disp`` (node-independent), in float64:
-    ``(rows, dmin, reach, taps_major)``, the last the band's layout (:data:`TAPS_MAJOR_MAX`).
+    ``(rows, dmin, taps_major)``, the last the band's layout (:data:`TAPS_MAJOR_MAX`).
     ``node_rows=False`` leaves :attr:`BandRows.rows` empty (no node axis): only the evaluation
     reads them.
 
@@ -153,8 +152,7 @@ def _bounded_rows(
         rows[c][..., 1:] = np.take_along_axis(pw, pos, axis=-2)
 
     _map(fill, range(len(parts)))
-    reach = int(np.max(np.abs(o))) + 1
-    return BandRows(shift=o.astype(np.int32), band=band, rows=rows), dmin, reach, taps_major
+    return BandRows(shift=o.astype(np.int32), band=band, rows=rows), dmin, taps_major
 
 
 #: Threads that build the host rows (:func:`_bounded_rows`).
@@ -232,8 +230,8 @@ def kernel_data(mdp: DiscreteMDP, node_rows: bool = True) -> tuple[KernelData, K
     nv, nw = len(mdp.v), len(mdp.w)
     nwp = -(-nw // LANES) * LANES
     dx, dy, dth = displacements(mdp)
-    xr, x_dmin, x_reach, x_taps_major = _bounded_rows(dx, mdp.axes[0], node_rows)
-    yr, y_dmin, y_reach, y_taps_major = _bounded_rows(dy, mdp.axes[1], node_rows)
+    xr, x_dmin, x_taps_major = _bounded_rows(dx, mdp.axes[0], node_rows)
+    yr, y_dmin, y_taps_major = _bounded_rows(dy, mdp.axes[1], node_rows)
     base, band = _periodic_band(dth, mdp.axes[2])
     th_band = np.zeros((g.period, nwp, band.shape[-1]), np.float32)
     th_band[:, :nw] = band
@@ -257,8 +255,6 @@ def kernel_data(mdp: DiscreteMDP, node_rows: bool = True) -> tuple[KernelData, K
         gamma=float(mdp.gamma),
         x_dmin=x_dmin,
         y_dmin=y_dmin,
-        x_reach=x_reach,
-        y_reach=y_reach,
         x_taps_major=x_taps_major,
         y_taps_major=y_taps_major,
     )
@@ -290,8 +286,9 @@ def _theta_planes(V3, base, th, band):
     return jnp.einsum("dxy,wd->xyw", planes, band)
 
 
-def _axis_step(a, band, shift, axis: int, n: int, dmin: int, reach: int, taps_major: bool):
-    """One bounded-axis step of a block ``a`` (axis ``axis`` of length n): band, ends, shift."""
+def _axis_step(a, band, shift, axis: int, n: int, dmin: int, taps_major: bool):
+    """One bounded-axis step of a block ``a`` (axis ``axis`` of length n): the band over the
+    ``n + 1`` positions, then each node's position ``clip(i + o, 0, n)`` taken from it."""
     import jax.numpy as jnp
     from jax import lax
 
@@ -308,14 +305,10 @@ def _axis_step(a, band, shift, axis: int, n: int, dmin: int, reach: int, taps_ma
         start = d + dmin + lo
         w = band[d] if taps_major else band[:, d]
         F = F + w.reshape(wshape) * lax.slice_in_dim(ap, start, start + n + 1, axis=axis)
-    reps = [1] * a.ndim
-    reps[axis] = reach
-    first = lax.slice_in_dim(F, 0, 1, axis=axis)
-    last = lax.slice_in_dim(F, n, n + 1, axis=axis)
-    Fp = jnp.concatenate([jnp.tile(first, reps), F, jnp.tile(last, reps)], axis=axis)
-    starts = [0] * a.ndim
-    starts[axis] = shift + reach
-    return lax.dynamic_slice(Fp, starts, list(a.shape))
+    # a take of the clamped positions rather than the ends repeated and one shifted slice:
+    # XLA fuses the band into the take, so each node's row is computed once (the repeated ends
+    # had the x step compute n + 1 + 2 reach rows, 40 at 21x21x40); the same sums bit for bit
+    return jnp.take(F, jnp.clip(jnp.arange(n) + shift, 0, n), axis=axis, mode="clip")
 
 
 def _improve_pair(pair, V3, data: KernelData, shape: KernelShape, tie_abs):
@@ -336,8 +329,8 @@ def _improve_pair(pair, V3, data: KernelData, shape: KernelShape, tie_abs):
         val, arg, q_old = carry
         for j in range(n_v):
             v = v0 + j
-            b = _axis_step(a, yband[v], yshift[v], 1, s.ny, s.y_dmin, s.y_reach, s.y_taps_major)
-            c = _axis_step(b, xband[v], xshift[v], 0, s.nx, s.x_dmin, s.x_reach, s.x_taps_major)
+            b = _axis_step(a, yband[v], yshift[v], 1, s.ny, s.y_dmin, s.y_taps_major)
+            c = _axis_step(b, xband[v], xshift[v], 0, s.nx, s.x_dmin, s.x_taps_major)
             q = s.gamma * c + data.lu[v]
             better = q < val
             val = jnp.where(better, q, val)
