@@ -24,8 +24,8 @@ band over the union of the ω stencils, shared by every θ node (``θ̄' = θ + 
 
 Layout: ``V`` and policies are ``(T, NTH, NX, NY)`` inside the solver (θ outermost in a slice,
 so the θ band reads whole x-y planes), ω innermost and padded to a multiple of 8 lanes with
-``+inf`` control cost (pads never win). The improvement maps over ``(t, θ)`` pairs, the map
-handing each pair its indices and its slices of the rows (no index arithmetic is left inside the
+``+inf`` control cost (pads never win). The improvement maps over ``(t, θ)`` pairs,
+:data:`PAIRS_PER_CALL` at a time (vmapped), the map handing each pair its indices and its slices of the rows (no index arithmetic is left inside the
 fused loops, and each tap's weights are one contiguous vector: a per-tap column of an
 ``(n + 1, D)`` row table became a small fusion of its own, one per axis and v); its body
 loops over v (unrolled, in blocks), keeps a running minimum over v per ω lane, and picks the
@@ -65,6 +65,12 @@ V_BLOCK = 12  # controls v unrolled per block of the improvement body
 # 1.07 s at 31x31x60 and 8.0 s against 3.0 s at 41x41x80 (10 taps, ±1 m): XLA fuses the two
 # layouts differently.
 TAPS_MAJOR_MAX = 6
+# (t, θ) pairs the improvement's map hands its body at once (vmapped): each fused loop then runs
+# over 4 pairs' blocks, so the runtime's per-call cost is paid a quarter as often. The same values
+# and policies bit for bit. Measured at 21x21x40 against one pair a call: 0.75-0.79x on one CPU
+# device over both cores (8 and 10 the same, 40 slower), 0.81x at 31x31x60; 0.92x on one core
+# (taskset); 0.93x on the solver's two devices (medians of 3 processes each, alternately).
+PAIRS_PER_CALL = 4
 
 
 class BandRows(NamedTuple):
@@ -394,7 +400,9 @@ def improve_block(data: KernelData, Vnext, old, shape: KernelShape, tie_abs=TIE_
         pairs(data.y.shift),
         pairs(old),
     )
-    m, best = lax.map(lambda p: _improve_pair(p, V3, data, shape, tie_abs), xs)
+    m, best = lax.map(
+        lambda p: _improve_pair(p, V3, data, shape, tie_abs), xs, batch_size=PAIRS_PER_CALL
+    )
     grid = (Tb, shape.nth, shape.nx, shape.ny)
     return m.reshape(grid) + data.ls, best.reshape(grid)
 
@@ -447,7 +455,9 @@ def improve_block_ordered(data: KernelData, halo, last, old, shape: KernelShape,
         V3 = _tiled(vnext[None])
         sl = data._replace(th_base=base[None], th_band=band[None])
         pairs = (zero, th, xband, xshift, yband, yshift, old_t)
-        m, best = lax.map(lambda p: _improve_pair(p, V3, sl, shape, tie_abs), pairs)
+        m, best = lax.map(
+            lambda p: _improve_pair(p, V3, sl, shape, tie_abs), pairs, batch_size=PAIRS_PER_CALL
+        )
         W = m + ls
         return W, (W, best)
 
