@@ -25,10 +25,8 @@ band over the union of the ω stencils, shared by every θ node (``θ̄' = θ + 
 Layout: ``V`` and policies are ``(T, NTH, NX, NY)`` inside the solver (θ outermost in a slice,
 so the θ band reads whole x-y planes), ω innermost and padded to a multiple of 8 lanes with
 ``+inf`` control cost (pads never win). The improvement maps over ``(t, θ)`` pairs,
-:data:`PAIRS_PER_CALL` at a time (vmapped), the map handing each pair its indices and its slices of the rows (no index arithmetic is left inside the
-fused loops, and each tap's weights are one contiguous vector: a per-tap column of an
-``(n + 1, D)`` row table became a small fusion of its own, one per axis and v); its body
-loops over v (unrolled, in blocks), keeps a running minimum over v per ω lane, and picks the
+:data:`PAIRS_PER_CALL` at a time (vmapped), the map handing each pair its indices and its slices
+of the rows (no index arithmetic is left inside the fused loops); its body loops over v (unrolled, in blocks), keeps a running minimum over v per ω lane, and picks the
 first minimising control ``u = iv · NW + iw``; the previous action is kept where its value is
 within ``max(TIE_RTOL · |min|, tie_abs)`` of the minimum (the solver passes ``TIE_RTOL · ‖V‖∞``:
 float32's resolution of the values).
@@ -37,7 +35,7 @@ Example (the arrays of a 5x5x8 grid with 3x3 controls; T = 100 slices)::
 
     >>> from gpijax import Scenario, SolverSettings, build_mdp
     >>> data, shape = kernel_data(build_mdp(Scenario(), SolverSettings(res=(5, 5, 8), controls=(3, 3))))
-    >>> data.x.band.shape  # (T, NTH, NV, band taps, n + 1 positions)
+    >>> data.x.band.shape  # (T, NTH, NV, n + 1 positions, band taps)
     (100, 8, 3, 6, 6)
     >>> shape.nwp, data.th_band.shape  # ω padded to 8 lanes; θ band of 8 offsets
     (8, (100, 8, 8))
@@ -59,12 +57,6 @@ from .transitions import AxisSpec, axis_rows
 TIE_RTOL = 1e-6  # gap, relative to max(|Q|, ‖V‖∞), below which two controls count as tied
 LANES = 8  # ω is padded to a multiple of this (one AVX2 register of float32)
 V_BLOCK = 12  # controls v unrolled per block of the improvement body
-# bands of at most this many taps are stored taps-major, (D, n + 1); wider ones positions-major,
-# (n + 1, D). Measured on the improvement (2 CPU devices): taps-major 0.24 s against 0.36 s at
-# 21x21x40 with 6 taps, but 1.13 s against 0.35 s with 10 taps (21x21x40 at ±0.7 m), 3.4 s against
-# 1.07 s at 31x31x60 and 8.0 s against 3.0 s at 41x41x80 (10 taps, ±1 m): XLA fuses the two
-# layouts differently.
-TAPS_MAJOR_MAX = 6
 # (t, θ) pairs the improvement's map hands its body at once (vmapped): each fused loop then runs
 # over 4 pairs' blocks, so the runtime's per-call cost is paid a quarter as often. The same values
 # and policies bit for bit. Measured at 21x21x40 against one pair a call: 0.75-0.79x on one CPU
@@ -77,8 +69,7 @@ class BandRows(NamedTuple):
     """Shift-structured rows of one bounded axis for every (t, θ, v)."""
 
     shift: np.ndarray  # (T, NTH, NV) int32: o = ceil(δ / h)
-    band: np.ndarray  # (T, NTH, NV, D, n + 1) float32 (taps-major, D ≤ TAPS_MAJOR_MAX: each
-    # tap's weights one contiguous vector) or (T, NTH, NV, n + 1, D): rows of positions p = 0..n
+    band: np.ndarray  # (T, NTH, NV, n + 1, D) float32: rows of positions p = 0..n, D offsets
     rows: np.ndarray  # (T, NTH, NV, n, 1 + K) float32: each node's first index, then K weights
     # (n = 0 where the solve runs no evaluation sweep: kernel_data(node_rows=False))
 
@@ -107,16 +98,12 @@ class KernelShape:
     gamma: float
     x_dmin: int
     y_dmin: int
-    x_taps_major: bool = True  # the layout of each axis's band (TAPS_MAJOR_MAX)
-    y_taps_major: bool = True
     v_block: int = V_BLOCK
 
 
-def _bounded_rows(
-    disp: np.ndarray, ax: AxisSpec, node_rows: bool = True
-) -> tuple[BandRows, int, bool]:
+def _bounded_rows(disp: np.ndarray, ax: AxisSpec, node_rows: bool = True) -> tuple[BandRows, int]:
     """Rows of a bounded axis for displacements ``disp`` (node-independent), in float64:
-    ``(rows, dmin, taps_major)``, the last the band's layout (:data:`TAPS_MAJOR_MAX`).
+    ``(rows, dmin)``.
     ``node_rows=False`` leaves :attr:`BandRows.rows` empty (no node axis): only the evaluation
     reads them.
 
@@ -138,15 +125,13 @@ def _bounded_rows(
     rows_of = _map(positions, parts)
     dmin, dmax = min(r[2] for r in rows_of), max(r[3] for r in rows_of)
     D, K = dmax - dmin + 1, rows_of[0][1].shape[-1]
-    taps_major = D <= TAPS_MAJOR_MAX
     lead = frac.shape
-    band = np.zeros(lead + ((D, n + 1) if taps_major else (n + 1, D)), np.float32)
+    band = np.zeros(lead + (n + 1, D), np.float32)
     rows = np.empty(lead + (n if node_rows else 0, 1 + K), np.float32)
 
     def fill(i: int) -> None:
         c, (pidx, pw, _, _) = parts[i], rows_of[i]
-        out = np.swapaxes(band[c], -1, -2) if taps_major else band[c]  # (..., n+1, D) views
-        np.put_along_axis(out, pidx - p[:, None] - dmin, pw, axis=-1)  # K distinct taps a row
+        np.put_along_axis(band[c], pidx - p[:, None] - dmin, pw, axis=-1)  # K distinct taps a row
         if not node_rows:
             return
         # node i's row is the row of position clip(i + o, 0, n): the same rows, gathered
@@ -158,7 +143,7 @@ def _bounded_rows(
         rows[c][..., 1:] = np.take_along_axis(pw, pos, axis=-2)
 
     _map(fill, range(len(parts)))
-    return BandRows(shift=o.astype(np.int32), band=band, rows=rows), dmin, taps_major
+    return BandRows(shift=o.astype(np.int32), band=band, rows=rows), dmin
 
 
 #: Threads that build the host rows (:func:`_bounded_rows`).
@@ -236,8 +221,8 @@ def kernel_data(mdp: DiscreteMDP, node_rows: bool = True) -> tuple[KernelData, K
     nv, nw = len(mdp.v), len(mdp.w)
     nwp = -(-nw // LANES) * LANES
     dx, dy, dth = displacements(mdp)
-    xr, x_dmin, x_taps_major = _bounded_rows(dx, mdp.axes[0], node_rows)
-    yr, y_dmin, y_taps_major = _bounded_rows(dy, mdp.axes[1], node_rows)
+    xr, x_dmin = _bounded_rows(dx, mdp.axes[0], node_rows)
+    yr, y_dmin = _bounded_rows(dy, mdp.axes[1], node_rows)
     base, band = _periodic_band(dth, mdp.axes[2])
     th_band = np.zeros((g.period, nwp, band.shape[-1]), np.float32)
     th_band[:, :nw] = band
@@ -261,8 +246,6 @@ def kernel_data(mdp: DiscreteMDP, node_rows: bool = True) -> tuple[KernelData, K
         gamma=float(mdp.gamma),
         x_dmin=x_dmin,
         y_dmin=y_dmin,
-        x_taps_major=x_taps_major,
-        y_taps_major=y_taps_major,
     )
     return data, shape
 
@@ -292,13 +275,13 @@ def _theta_planes(V3, base, th, band):
     return jnp.einsum("dxy,wd->xyw", planes, band)
 
 
-def _axis_step(a, band, shift, axis: int, n: int, dmin: int, taps_major: bool):
+def _axis_step(a, band, shift, axis: int, n: int, dmin: int):
     """One bounded-axis step of a block ``a`` (axis ``axis`` of length n): the band over the
     ``n + 1`` positions, then each node's position ``clip(i + o, 0, n)`` taken from it."""
     import jax.numpy as jnp
     from jax import lax
 
-    D = band.shape[-2] if taps_major else band.shape[-1]
+    D = band.shape[-1]
     lo = max(0, -dmin)
     hi = max(0, D + dmin)  # so that the slices cover p + d + dmin for p = 0..n, d < D
     pads = [(0, 0)] * a.ndim
@@ -309,8 +292,7 @@ def _axis_step(a, band, shift, axis: int, n: int, dmin: int, taps_major: bool):
     F = 0.0
     for d in range(D):
         start = d + dmin + lo
-        w = band[d] if taps_major else band[:, d]
-        F = F + w.reshape(wshape) * lax.slice_in_dim(ap, start, start + n + 1, axis=axis)
+        F = F + band[:, d].reshape(wshape) * lax.slice_in_dim(ap, start, start + n + 1, axis=axis)
     # a take of the clamped positions rather than the ends repeated and one shifted slice:
     # XLA fuses the band into the take, so each node's row is computed once (the repeated ends
     # had the x step compute n + 1 + 2 reach rows, 40 at 21x21x40); the same sums bit for bit
@@ -335,8 +317,8 @@ def _improve_pair(pair, V3, data: KernelData, shape: KernelShape, tie_abs):
         val, arg, q_old = carry
         for j in range(n_v):
             v = v0 + j
-            b = _axis_step(a, yband[v], yshift[v], 1, s.ny, s.y_dmin, s.y_taps_major)
-            c = _axis_step(b, xband[v], xshift[v], 0, s.nx, s.x_dmin, s.x_taps_major)
+            b = _axis_step(a, yband[v], yshift[v], 1, s.ny, s.y_dmin)
+            c = _axis_step(b, xband[v], xshift[v], 0, s.nx, s.x_dmin)
             q = s.gamma * c + data.lu[v]
             better = q < val
             val = jnp.where(better, q, val)

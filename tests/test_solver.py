@@ -158,9 +158,9 @@ def test_the_ordered_evaluation_is_the_backward_policy_backup(tiny_scenario):
 
 
 def test_wide_bands_are_stored_positions_major_and_back_up_exactly():
-    """Rows of 5+ nodes (a band wider than TAPS_MAJOR_MAX taps) take the other layout: the
-    improvement still equals the table backup."""
-    from gpijax.kernels import TAPS_MAJOR_MAX, kernel_data
+    """Rows of 5+ nodes (a band of 10 offsets and more): the improvement still equals the table
+    backup."""
+    from gpijax.kernels import kernel_data
     from gpijax.scenario import load_scenario
 
     noisy = load_scenario(
@@ -175,7 +175,7 @@ def test_wide_bands_are_stored_positions_major_and_back_up_exactly():
     arr = mdp_arrays(noisy, settings)
     mdp = arr["mdp"]
     data, shape = kernel_data(mdp)
-    assert not shape.x_taps_major and data.x.band.shape[-1] > TAPS_MAJOR_MAX
+    assert data.x.band.shape[-1] >= 10  # (T, NTH, NV, n + 1, D): 5-node rows and more
     rng = np.random.default_rng(1)
     V = rng.uniform(0, 100, size=mdp.grid.shape).astype(np.float32)
     TV, _ = improve_once(mdp, V)
@@ -335,8 +335,8 @@ def _whole_array_rows(disp, ax):
 @pytest.mark.parametrize("noise", [0.04, 0.3])
 def test_host_rows_in_chunks_equal_one_whole_array_pass(monkeypatch, threads, noise):
     """The host rows built in chunks of time on threads are the whole-array pass's bit for bit,
-    in both band layouts (3-node rows taps-major, wider ones positions-major), and
-    ``node_rows=False`` leaves the node rows empty and the band as it was."""
+    for 3-node rows and wider ones, and ``node_rows=False`` leaves the node rows empty and the
+    band as it was."""
     from gpijax import kernels
     from gpijax.kernels import displacements, kernel_data
     from gpijax.scenario import load_scenario
@@ -346,18 +346,16 @@ def test_host_rows_in_chunks_equal_one_whole_array_pass(monkeypatch, threads, no
     mdp = build_mdp(scenario, SolverSettings(res=(7, 7, 8), controls=(3, 5)))
     data, shape = kernel_data(mdp)
     empty, _ = kernel_data(mdp, node_rows=False)
-    for ax, rows, bare, disp, dmin, major in zip(
+    for ax, rows, bare, disp, dmin in zip(
         mdp.axes[:2],
         (data.x, data.y),
         (empty.x, empty.y),
         displacements(mdp)[:2],
         (shape.x_dmin, shape.y_dmin),
-        (shape.x_taps_major, shape.y_taps_major),
         strict=True,
     ):
         band, node_rows, want_dmin = _whole_array_rows(disp, ax)
-        got = np.swapaxes(rows.band, -1, -2) if major else rows.band
-        assert dmin == want_dmin and major == (band.shape[-1] <= kernels.TAPS_MAJOR_MAX)
-        assert np.array_equal(got, band) and np.array_equal(rows.rows, node_rows)
+        assert dmin == want_dmin
+        assert np.array_equal(rows.band, band) and np.array_equal(rows.rows, node_rows)
         assert np.array_equal(bare.band, rows.band) and bare.rows.shape[-2] == 0
-    assert shape.x_taps_major != (noise > 0.1)
+    assert (data.x.band.shape[-1] > 6) == (noise > 0.1)  # 3-node rows: 6 offsets; wider above
