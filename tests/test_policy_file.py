@@ -34,6 +34,23 @@ def test_round_trip(solved):
     assert tab.scenario == s
 
 
+def test_a_file_written_with_the_earlier_compression_loads_the_same(solved, tmp_path, monkeypatch):
+    """Files written before the shuffle filter (gzip 4 alone) load to the same arrays; the new
+    files carry the shuffle filter on the two big datasets."""
+    import h5py
+
+    from gpijax import policy_file
+
+    s, sol, path = solved
+    monkeypatch.setattr(policy_file, "_COMPRESSION", {"compression": "gzip", "compression_opts": 4})
+    old = write_policy(tmp_path / "old.h5", sol, s, SMALL)
+    a, b = load_policy(old, scenario=s), load_policy(path, scenario=s)
+    np.testing.assert_array_equal(a.policy, b.policy)
+    np.testing.assert_array_equal(a.value, b.value)
+    with h5py.File(old) as f_old, h5py.File(path) as f_new:
+        assert not f_old["policy"].shuffle and f_new["policy"].shuffle and f_new["value"].shuffle
+
+
 def test_settings_of_a_file_from_before_heading_transition(solved, tmp_path, copy_and_edit):
     """A file written before ``heading_transition`` existed used its ``transition`` on every axis,
     and its settings read back that way (not as today's default heading model)."""
