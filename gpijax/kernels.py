@@ -19,15 +19,16 @@ slice's displacement δ (which depends on (t, θ, v), not on i) is ``i + s`` in 
 and each node's clamped position taken from it, ``out_i = F_{clip(i + o, 0, n)}`` (every
 ``p ≤ 0`` is the clamped lower row, every ``p ≥ n`` the upper one; XLA fuses the band into the
 take, so only the n rows the nodes read are computed). Edge nodes are exact: their rows are the
-rows of the clamped positions. The periodic θ axis is one
-band over the union of the ω stencils, shared by every θ node (``θ̄' = θ + Δ ω + α_t − α_{t+1}``).
+rows of the clamped positions. The periodic θ axis is one band over the union of the ω
+stencils, shared by every θ node (``θ̄' = θ + Δ ω + α_t − α_{t+1}``).
 
 Layout: ``V`` and policies are ``(T, NTH, NX, NY)`` inside the solver (θ outermost in a slice,
 so the θ band reads whole x-y planes), ω innermost and padded to a multiple of 8 lanes with
 ``+inf`` control cost (pads never win). The improvement maps over ``(t, θ)`` pairs,
 :data:`PAIRS_PER_CALL` at a time (vmapped), the map handing each pair its indices and its slices
-of the rows (no index arithmetic is left inside the fused loops); its body loops over v (unrolled, in blocks), keeps a running minimum over v per ω lane, and picks the
-first minimising control ``u = iv · NW + iw``; the previous action is kept where its value is
+of the rows (no index arithmetic is left inside the fused loops); its body loops over v
+(unrolled, in blocks), keeps a running minimum over v per ω lane, and picks the first
+minimising control ``u = iv · NW + iw``; the previous action is kept where its value is
 within ``max(TIE_RTOL · |min|, tie_abs)`` of the minimum (the solver passes ``TIE_RTOL · ‖V‖∞``:
 float32's resolution of the values).
 
@@ -61,7 +62,7 @@ V_BLOCK = 12  # controls v unrolled per block of the improvement body
 # over 4 pairs' blocks, so the runtime's per-call cost is paid a quarter as often. The same values
 # and policies bit for bit. Measured at 21x21x40 against one pair a call: 0.75-0.79x on one CPU
 # device over both cores (8 and 10 the same, 40 slower), 0.81x at 31x31x60; 0.92x on one core
-# (taskset); 0.93x on the solver's two devices (medians of 3 processes each, alternately).
+# (taskset); 0.98x on the solver's two devices (in one process, 11 rounds alternately).
 PAIRS_PER_CALL = 4
 
 
