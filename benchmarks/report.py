@@ -556,7 +556,10 @@ GRID_RUNS = (
     ("suite_grids", "3-node gaussian stencil (before 2026-12-20)"),
     ("suite_grids_stencil", "±2.5 σ gaussian stencil (the present model)"),
     ("suite_grids_extent", "the default grid at other extents (±2.5 σ stencil)"),
+    ("suite_grids_s36", "finer grids in the solve time today's kernel frees (2026-12-24, late)"),
 )
+#: Grid runs whose first row repeats the default grid's point of an earlier run (not plotted twice).
+_REPEATS_DEFAULT = ("suite_grids_extent", "suite_grids_s36")
 
 
 def _grids_section() -> list[Section]:
@@ -577,7 +580,7 @@ def _grids_section() -> list[Section]:
         )
         out.append((f"GPI grids against the suite: {what}" + _tag(quick), body))
         tag = "" if name == "suite_grids" else " (±2.5σ)"
-        if name == "suite_grids_extent":  # its first row repeats the default point
+        if name in _REPEATS_DEFAULT:  # its first row repeats the default point
             lines = lines[1:]
         points += [r | {"grid": r["grid"] + tag} for r in lines]
         cec = [r["ratio"] for r in doc["rows"] if r["controller"] == "cec default"]
