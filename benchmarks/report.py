@@ -559,7 +559,9 @@ GRID_RUNS = (
     ("suite_grids_s36", "finer grids in the solve time today's kernel frees (2026-12-24, late)"),
 )
 #: Grid runs whose first row repeats the default grid's point of an earlier run (not plotted twice).
-_REPEATS_DEFAULT = ("suite_grids_extent", "suite_grids_s36")
+_REPEATS_DEFAULT = ("suite_grids_extent",)
+#: How each run's points are labelled in the Pareto plot (runs of different lookups and days).
+_PLOT_TAG = {"suite_grids": "", "suite_grids_s36": " (2026-12-24 lookup)"}
 
 
 def _grids_section() -> list[Section]:
@@ -579,7 +581,7 @@ def _grids_section() -> list[Section]:
             " mean of GPI/CEC − 1.\n\n" + table(lines, list(lines[0]))
         )
         out.append((f"GPI grids against the suite: {what}" + _tag(quick), body))
-        tag = "" if name == "suite_grids" else " (±2.5σ)"
+        tag = _PLOT_TAG.get(name, " (±2.5σ)")
         if name in _REPEATS_DEFAULT:  # its first row repeats the default point
             lines = lines[1:]
         points += [r | {"grid": r["grid"] + tag} for r in lines]
@@ -590,7 +592,7 @@ def _grids_section() -> list[Section]:
             (
                 "GPI grids: Pareto front on the suite",
                 "![suite mean ratio against solve time](results/pareto_suite.png)\n\nSolve"
-                " times of the two runs come from different days (a ratio is only meaningful"
+                " times of the runs come from different days and lookups (a ratio is only meaningful"
                 " within a run).",
             )
         )
