@@ -285,11 +285,12 @@ class LookupController:
                 v = v + (self.cost.tracking_cost(ex, ey, eth) - inner) / (1.0 - self.gamma)
         return v
 
-    def base_control(self, t: int, poses: np.ndarray, lead: int = 0) -> np.ndarray:
+    def base_control(self, t: int, poses: np.ndarray, lead: int | np.ndarray = 0) -> np.ndarray:
         """The rollout's pursuit controls ``(n, 2)`` for ``poses`` ``(n, 3)`` at step ``t``.
 
-        The aim is the first reference point ``r_{t+k}`` (``k = L+1..L+T``, ``L = lead``)
-        within reach: at most ``k Δ v_max`` away, less the
+        The aim is the first reference point ``r_{t+k}`` (``k = L+1..L+T``, ``L`` the pose's
+        ``lead``: one for all poses, or one per pose) within reach: at most ``k Δ v_max`` away,
+        less the
         steps of turning in place towards it at ``ω_max`` (the closest to reach when none is).
         With ``δ`` the heading error to the aim, ``ω = clip(δ/Δ)`` and
         ``v = clip(v_max max(cos δ, 0))``. A lead aims further along the reference, so the
@@ -303,6 +304,7 @@ class LookupController:
         ref, T, dt = self.table.reference, self.T, self.dt
         (v_lo, w_lo), (v_hi, w_hi) = self._u_lo, self._u_hi
         n = len(poses)
+        lead = np.broadcast_to(np.asarray(lead, dtype=np.int64), (n,))
         aim = np.zeros((n, 2))
         best = np.full(n, np.inf)  # the least slack so far, for poses with no point in reach
         open_ = np.arange(n)  # poses whose aim is not found yet
@@ -312,12 +314,12 @@ class LookupController:
         while lo <= T and len(open_):
             k = np.arange(lo, min(T, 2 * lo + 14) + 1)
             lo = int(k[-1]) + 1
-            kk = k + int(lead)  # steps to each point
-            d = ref[(t + kk) % T, :2][None, :, :] - poses[open_, None, :2]  # (m, K, 2)
+            kk = k[None, :] + lead[open_, None]  # (m, K): steps to each point
+            d = ref[(t + kk) % T, :2] - poses[open_, None, :2]  # (m, K, 2)
             dist = np.hypot(d[..., 0], d[..., 1])
             delta = np.abs(wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - poses[open_, None, 2]))
             turn = delta / max(w_hi * dt, 1e-9)
-            slack = dist - dt * v_hi * np.clip(kk[None, :] - turn, 0.0, None)
+            slack = dist - dt * v_hi * np.clip(kk - turn, 0.0, None)
             hit = (slack <= 0).any(axis=1)
             rows = np.arange(len(open_))
             aim[open_[hit]] = d[rows[hit], np.argmax(slack[hit] <= 0, axis=1)]
@@ -375,10 +377,10 @@ class LookupController:
             live, x_l, e = live[~done], x[live[~done]], e[~done]
             if not len(live):
                 break
-            u = np.empty((len(live), 2))
-            for L in leads:  # the live poses of each pursuit (lead-major: one block each)
-                sel = lead[live] == L
-                u[sel] = self.base_control(tau, x_l[sel], L)
+            # every pursuit in one call, each pose with its own lead: a gather of the reference
+            # per pose costs less than a call per lead (30.8 against 38.1 ms an off-grid step
+            # on corner-start, alternately; the same controls)
+            u = self.base_control(tau, x_l, lead[live])
             stage = self.cost.tracking_cost(e[:, 0], e[:, 1], e[:, 2]) + (u**2) @ self.R
             if self.guard and self.guard_z > 0:
                 stage = stage + self.obstacle_cost * self.barrier(x_l[:, 0], x_l[:, 1])

@@ -269,8 +269,9 @@ def test_rollout_value_by_hand(policy, steps):
 
 
 def test_pursuit_with_a_lead_by_hand(policy):
-    """Leads: each pose's control is the hand rule with its lead; a lead of 0 is
-    the plain pursuit, and a lead never aims at a point sooner than its own."""
+    """Leads: each pose's control is the hand rule with its lead (one lead for all poses or one
+    per pose); a lead of 0 is the plain pursuit, and a lead never aims at a point sooner than its
+    own."""
     s, tab = policy
     ctrl = LookupController(tab, rollout_steps=20)
     rng = np.random.default_rng(5)
@@ -283,6 +284,8 @@ def test_pursuit_with_a_lead_by_hand(policy):
         [ctrl.base_control(7, p[None], int(L))[0] for p, L in zip(poses, leads, strict=True)]
     )
     np.testing.assert_allclose(got, want, atol=1e-12)
+    # one lead per pose in one call (as the rollout asks): each pose's own single-lead control
+    np.testing.assert_array_equal(ctrl.base_control(7, poses, leads), got)
     np.testing.assert_array_equal(ctrl.base_control(7, poses, 0), ctrl.base_control(7, poses))
     # dead ahead of the reference's next point: lead 0 drives straight at it; a lead of T
     # aims at the same point one period later: the same control
