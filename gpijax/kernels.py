@@ -57,7 +57,14 @@ from .transitions import AxisSpec, axis_rows
 
 TIE_RTOL = 1e-6  # gap, relative to max(|Q|, ‖V‖∞), below which two controls count as tied
 LANES = 8  # ω is padded to a multiple of this (one AVX2 register of float32)
-V_BLOCK = 12  # controls v unrolled per block of the improvement body
+# controls v unrolled per block of the improvement body: fewer than 2 V_BLOCK speeds are unrolled
+# whole, more loop over blocks. Measured with the take of the axis steps (21x21x40, 2 devices):
+# 25 speeds unrolled, 0.5-0.6 s a sweep against 2.6 s in blocks of 12 (compile 3.0 s against
+# 3.5 s); 45 speeds, 0.95 s against 4.0 s (compile 4.7 s against 3.8 s). Inside the loop XLA
+# compiles the y step's fusion 10x slower a call (183 µs against 17 µs, `jax.profiler`); slicing
+# the block's rows first did not help. So blocks only start at 96 speeds (a controls table of at
+# most 1024 entries allows 93 speeds at 11 ω values, more at fewer).
+V_BLOCK = 48
 # (t, θ) pairs the improvement's map hands its body at once (vmapped): each fused loop then runs
 # over 4 pairs' blocks, so the runtime's per-call cost is paid a quarter as often. The same values
 # and policies bit for bit. Measured at 21x21x40 against one pair a call: 0.75-0.79x on one CPU

@@ -157,6 +157,41 @@ def test_the_ordered_evaluation_is_the_backward_policy_backup(tiny_scenario):
     )
 
 
+@pytest.mark.parametrize("v_block", [1, 2])
+def test_speeds_in_blocks_back_up_as_one_unrolled_pass(v_block):
+    """With at least two blocks of speeds the improvement loops over blocks of ``v_block`` (5
+    speeds: 5 blocks of 1, or 2 blocks of 2 and a remainder of 1 after the loop): the same values
+    and policy, bit for bit, as every speed unrolled, and the values the table backup's."""
+    import dataclasses
+
+    import jax
+
+    from gpijax.kernels import improve_block, kernel_data
+    from gpijax.scenario import Scenario
+
+    settings = SolverSettings(**(TINY | {"controls": (5, 3)}))
+    arr = mdp_arrays(Scenario(), settings)
+    mdp = arr["mdp"]
+    data, shape = kernel_data(mdp)
+    data = jax.tree_util.tree_map(jax.numpy.asarray, data)
+    rng = np.random.default_rng(3)
+    V = rng.uniform(0, 100, size=mdp.grid.shape).astype(np.float32)
+    inner = np.ascontiguousarray(np.transpose(V, (0, 3, 1, 2)))
+    Vnext = np.roll(inner, -1, axis=0)  # each slice's successor
+    old = rng.integers(0, 15, size=inner.shape).astype(np.int32)
+    looped = improve_block(data, Vnext, old, dataclasses.replace(shape, v_block=v_block))
+    whole = improve_block(data, Vnext, old, dataclasses.replace(shape, v_block=64))
+    assert shape.nv == 5 and shape.nv // v_block >= 2  # the loop path
+    for a, b in zip(looped, whole, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    Q = arr["stage_cost"] + mdp.gamma * np.sum(
+        arr["prob"] * V.reshape(-1)[arr["next_index"]], axis=-1
+    )
+    T, S = mdp.grid.period, mdp.grid.states_per_slice
+    TV = np.transpose(np.asarray(looped[0]), (0, 2, 3, 1)).reshape(T, S)
+    np.testing.assert_allclose(TV, Q.min(-1), rtol=2e-6)
+
+
 def test_wide_bands_are_stored_positions_major_and_back_up_exactly():
     """Rows of 5+ nodes (a band of 10 offsets and more): the improvement still equals the table
     backup."""
