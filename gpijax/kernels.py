@@ -66,8 +66,8 @@ LANES = 8  # ω is padded to a multiple of this (one AVX2 register of float32)
 # most 1024 entries allows 93 speeds at 11 ω values, more at fewer).
 V_BLOCK = 48
 # (t, θ) pairs the improvement's map hands its body at once (vmapped): each fused loop then runs
-# over 4 pairs' blocks, so the runtime's per-call cost is paid a quarter as often. The same values
-# and policies bit for bit. Measured at 21x21x40 against one pair a call: 0.75-0.79x on one CPU
+# over 4 pairs' blocks, so the runtime's per-call cost is paid a quarter as often. The same
+# arithmetic (float32 sums XLA may vectorize differently; see _axis_step). Measured at 21x21x40 against one pair a call: 0.75-0.79x on one CPU
 # device over both cores (8 and 10 the same, 40 slower), 0.81x at 31x31x60; 0.92x on one core
 # (taskset); 0.98x on the solver's two devices (in one process, 11 rounds alternately).
 PAIRS_PER_CALL = 4
@@ -303,7 +303,10 @@ def _axis_step(a, band, shift, axis: int, n: int, dmin: int):
         F = F + band[:, d].reshape(wshape) * lax.slice_in_dim(ap, start, start + n + 1, axis=axis)
     # a take of the clamped positions rather than the ends repeated and one shifted slice:
     # XLA fuses the band into the take, so each node's row is computed once (the repeated ends
-    # had the x step compute n + 1 + 2 reach rows, 40 at 21x21x40); the same sums bit for bit
+    # had the x step compute n + 1 + 2 reach rows, 40 at 21x21x40). The same sums; with four
+    # pairs a call (PAIRS_PER_CALL) the values are the repeated ends' bit for bit at 21x21x40,
+    # 31x31x60 and 7x7x8, and within one float32 ulp where a slice's θ count leaves pairs over
+    # (a 7x7x9 solve: 664 of 44 100 values); the policies the same
     return jnp.take(F, jnp.clip(jnp.arange(n) + shift, 0, n), axis=axis, mode="clip")
 
 
