@@ -67,9 +67,10 @@ LANES = 8  # ω is padded to a multiple of this (one AVX2 register of float32)
 V_BLOCK = 48
 # (t, θ) pairs the improvement's map hands its body at once (vmapped): each fused loop then runs
 # over 4 pairs' blocks, so the runtime's per-call cost is paid a quarter as often. The same
-# arithmetic (float32 sums XLA may vectorize differently; see _axis_step). Measured at 21x21x40 against one pair a call: 0.75-0.79x on one CPU
-# device over both cores (8 and 10 the same, 40 slower), 0.81x at 31x31x60; 0.92x on one core
-# (taskset); 0.98x on the solver's two devices (in one process, 11 rounds alternately).
+# arithmetic (float32 sums XLA may vectorize differently; see _axis_step). Measured at 21x21x40
+# against one pair a call: 0.75-0.79x on one CPU device over both cores (8 and 10 the same, 40
+# slower), 0.81x at 31x31x60; 0.92x on one core (taskset); 0.98x on the solver's two devices
+# (in one process, 11 rounds alternately).
 PAIRS_PER_CALL = 4
 
 
