@@ -290,8 +290,8 @@ class LookupController:
 
         The aim is the first reference point ``r_{t+k}`` (``k = L+1..L+T``, ``L`` the pose's
         ``lead``: one for all poses, or one per pose) within reach: at most ``k Δ v_max`` away,
-        less the
-        steps of turning in place towards it at ``ω_max`` (the closest to reach when none is).
+        less the steps of turning in place towards it at ``ω_max`` (the closest to reach when
+        none is).
         With ``δ`` the heading error to the aim, ``ω = clip(δ/Δ)`` and
         ``v = clip(v_max max(cos δ, 0))``. A lead aims further along the reference, so the
         pursuit meets it later and from further behind, with more time to fall in with its

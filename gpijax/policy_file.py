@@ -209,6 +209,10 @@ def table_from_solution(
     )
 
 
+#: How the policy and value are stored: the byte-shuffle filter, then gzip at level 1 (both in
+#: every HDF5 build). The 31x31x60 default's arrays write in 0.46 s against 1.03 s for gzip 4
+#: alone, read in 0.14 s against 0.20 s, and take 17.7 MB against 21.7 MB (one measurement). Only
+#: what determines the solution is hashed, not a file's bytes, so older files load as before.
 _COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
 
 
@@ -226,10 +230,6 @@ def write_policy(
     """
     scenario, settings = _resolve(solution, scenario, settings)
     arrays, attrs = _policy_contents(solution, scenario, settings)
-    # the byte-shuffle filter, then gzip at level 1 (both in every HDF5 build): the 31x31x60
-    # default's policy and value write in 0.46 s against 1.03 s for gzip 4 alone, read in 0.14 s
-    # against 0.20 s, and take 17.7 MB against 21.7 MB (one measurement); the bytes of a
-    # file are not hashed, only what determines the solution, so older files load as before
     with atomic_path(path, suffix=".h5") as tmp:
         with h5py.File(tmp, "w") as f:
             for key, data in arrays.items():
