@@ -192,7 +192,7 @@ def test_speeds_in_blocks_back_up_as_one_unrolled_pass(v_block):
     np.testing.assert_allclose(TV, Q.min(-1), rtol=2e-6)
 
 
-def test_wide_bands_are_stored_positions_major_and_back_up_exactly():
+def test_wide_bands_back_up_exactly():
     """Rows of 5+ nodes (a band of 10 offsets and more): the improvement still equals the table
     backup."""
     from gpijax.kernels import kernel_data
