@@ -85,6 +85,20 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "one-step guard, turn-priced check": ([], {}, {"guard_turning": False, "turning": True}),
     "discount 0.95": (["cost.gamma=0.95"], {}, {}),
     "discount 0.97": (["cost.gamma=0.97"], {}, {}),
+    "turning cost 30": ([], {"turning_cost": 30.0}, {}),
+    "turning cost 50": ([], {"turning_cost": 50.0}, {}),
+    "turning cost 100": ([], {"turning_cost": 100.0}, {}),
+    "turning cost 300": ([], {"turning_cost": 300.0}, {}),
+    "turning cost 100, one-step guard and check": (
+        [],
+        {"turning_cost": 100.0},
+        {"guard_turning": False, "turning": False},
+    ),
+    "turning cost 300, one-step guard and check": (
+        [],
+        {"turning_cost": 300.0},
+        {"guard_turning": False, "turning": False},
+    ),
 }
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),

@@ -102,6 +102,22 @@ def build_axes(
     )
 
 
+def turning_costs(scenario: Scenario, grid: ErrorGrid, ref: np.ndarray) -> np.ndarray:
+    """``(T, NX, NY, NTH)`` :func:`~gpijax.safety.turning_ramp` of every node's pose (slice t:
+    position ``r_t + (e_x, e_y)``, heading ``α_t + e_θ``) at the default risk budget, one slice
+    at a time."""
+    from .safety import CONTACT_PROBABILITY, turning_ramp, z_score
+
+    z = z_score(CONTACT_PROBABILITY)
+    out = np.zeros((grid.period, grid.nx, grid.ny, grid.nth))
+    for t in range(grid.period):
+        px = (ref[t, 0] + grid.ex)[:, None, None]
+        py = (ref[t, 1] + grid.ey)[None, :, None]
+        th = (ref[t, 2] + grid.eth)[None, None, :]
+        out[t] = turning_ramp(scenario.world, px, py, th, scenario.robot, z)
+    return out
+
+
 def build_mdp(scenario: Scenario, settings: SolverSettings) -> DiscreteMDP:
     """Discretize ``scenario`` on the grid of ``settings``."""
     grid = error_grid(scenario, settings)
@@ -118,6 +134,8 @@ def build_mdp(scenario: Scenario, settings: SolverSettings) -> DiscreteMDP:
         world.clearance(px, py) < settings.obstacle_margin
     )  # (T, NX, NY)
     stage = track[None] + settings.obstacle_cost * blocked[..., None]
+    if settings.turning_cost > 0:
+        stage = stage + settings.turning_cost * turning_costs(scenario, grid, ref)
     stage_u = c.R[0] * v[:, None] ** 2 + c.R[1] * w[None, :] ** 2
     axes = build_axes(scenario, settings, grid)
     return DiscreteMDP(

@@ -273,6 +273,39 @@ def position_and_pose_clearance(
     return np.min(c, axis=-1), pose
 
 
+def turning_ramp(world, px, py, theta, robot, z: float) -> np.ndarray:
+    r"""How far the turning a pose needs takes it into the margin, beyond its position alone.
+
+    .. math::
+
+        b(p, θ) = \mathrm{clip}\Big(\frac{z - c_{esc}(p, θ)}{z}, 0, 1\Big)
+                 - \mathrm{clip}\Big(\frac{z - c(p)}{z}, 0, 1\Big)
+
+    with ``c`` the normalised clearance and ``c_esc`` the :func:`escape_clearance` (both in
+    noise stds, :func:`position_and_pose_clearance`), ``z`` the risk budget's ``z_p``: 0 for a pose
+    that faces no edge or keeps ``c_esc ≥ z``, up to 1 for one that must turn in place a long
+    time beside an edge. 0 inside an obstacle (``c ≤ 0``: the solve's obstacle cost prices it).
+    The solve's state cost adds ``turning_cost · b`` (:func:`gpijax.mdp.build_mdp`); arguments
+    broadcast.
+
+    Example::
+
+        >>> import numpy as np
+        >>> from gpijax import Scenario
+        >>> s = Scenario()
+        >>> cx, cy, r = s.world.obstacles[0]  # 0.3 m from a disc: facing it, and along it
+        >>> b = turning_ramp(s.world, cx - r - 0.3, cy, np.array([0.0, np.pi / 2]), s.robot, 4.75)
+        >>> bool(b[0] > 0), float(b[1])
+        (True, 0.0)
+    """
+    stds = position_stds(robot)
+    c, pose = position_and_pose_clearance(world, px, py, theta, robot, stds)
+    c = np.broadcast_to(c, pose.shape)
+    z = max(float(z), 1e-9)
+    ramp = np.clip((z - pose) / z, 0.0, 1.0) - np.clip((z - c) / z, 0.0, 1.0)
+    return np.where(c > 0, ramp, 0.0)
+
+
 @lru_cache(maxsize=32)
 def edge_set(world) -> shapes.EdgeSet:
     """The :class:`~gpijax.shapes.EdgeSet` of a world's boxes and polygons (built once per world)."""

@@ -22,6 +22,9 @@ TRANSITIONS = ("interp", "gaussian")
 #: How a solve sweeps the cyclic time axis (``SolverSettings.method``, ``--method``).
 METHODS = ("ordered", "mpi")
 MPI_EVAL_SWEEPS = 5  # the evaluation sweeps per improvement of "mpi" when eval_sweeps is None
+#: Fields added after policy files were first written, with the value that means "as before":
+#: left out of :meth:`SolverSettings.to_dict` at that value (older files' hashes still hold).
+ADDED_FIELDS = {"turning_cost": 0.0}
 #: How :class:`~gpijax.lookup.LookupController` reads a solved policy, and the default of the
 #: library, the CLI (``--lookup``), the demo and the notebooks (defined here once, JAX- and
 #: h5py-free, so the CLI can list them without importing the lookup module).
@@ -135,6 +138,11 @@ class SolverSettings:
         obstacle_margin: nodes closer than this to an obstacle edge (m) also get ``obstacle_cost``
             (a safety margin against noise between grid nodes; 0 = the exact free space).
         quadrature: Gauss-Hermite points per axis for the ``interp`` model.
+        turning_cost: weight of the price of turning in the state cost (0: off): a node whose
+            pose must turn in place beside an obstacle or wall before it can drive away costs
+            ``turning_cost`` times how far that turn takes its clearance into the risk budget's
+            margin (:func:`gpijax.safety.turning_ramp`), so the solve plans approaches that do
+            not stop or turn facing an edge.
     """
 
     res: tuple[int, int, int] = grid(
@@ -182,6 +190,9 @@ class SolverSettings:
         0.1, "grow the obstacles by this margin (m) in the stage cost", lo=0.0
     )
     quadrature: int = integer(3, "Gauss-Hermite points per axis of the interp model", lo=1, hi=5)
+    turning_cost: float = number(
+        0.0, "state cost weight of the turning in place a pose needs beside an edge", lo=0.0
+    )
 
     def __post_init__(self):
         validate(self)  # every field against its spec (gpijax.flags): one table, one place
@@ -223,6 +234,10 @@ class SolverSettings:
         return settings_from_options(cls, options)
 
     def to_dict(self) -> dict:
+        """The fields as plain data; those of :data:`ADDED_FIELDS` are left out at their
+        default, so the content hashes of settings written before they existed still hold."""
         return {
-            k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()
+            k: list(v) if isinstance(v, tuple) else v
+            for k, v in dataclasses.asdict(self).items()
+            if not (k in ADDED_FIELDS and v == ADDED_FIELDS[k])
         }

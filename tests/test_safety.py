@@ -22,6 +22,7 @@ from gpijax.safety import (
     margin_sequence,
     normalized_clearance,
     turn_steps,
+    turning_ramp,
     z_score,
 )
 from gpijax.scenario import Robot, Scenario, World
@@ -269,6 +270,23 @@ def test_escape_clearance_prices_the_turn():
     assert ce.shape == (5,) and ce.min() == pytest.approx(c)
     assert (nx[4], ny[4]) == pytest.approx((-1.0, 0.0))
     assert ce[:4] == pytest.approx([2.2 / 0.04, 3.8 / 0.04, 3.0 / 0.04, 3.0 / 0.04])
+
+
+def test_turning_ramp_by_hand():
+    """The solve's price of turning: the escape clearance's ramp below z less the position's.
+    0.3 m from a disc, facing it: c = 7.5 stds, c_esc = 7.5 / sqrt(1 + π) (as above), and only the
+    pose's ramp counts; 0.1 m from it (c = 2.5, inside the margin) the difference of the two
+    ramps; along the disc, facing away or inside it: 0."""
+    world = World(obstacles=((0.0, 0.0, 0.5),))
+    robot, z = Robot(), 4.75
+    k = math.sqrt(1 + math.pi)
+    got = turning_ramp(world, -0.8, 0.0, np.array([0.0, math.pi, math.pi / 2]), robot, z)
+    assert got == pytest.approx([(z - 7.5 / k) / z, 0.0, 0.0])
+    near = float(turning_ramp(world, -0.6, 0.0, 0.0, robot, z))
+    assert near == pytest.approx((z - 2.5 / k) / z - (z - 2.5) / z)
+    assert float(turning_ramp(world, -0.3, 0.0, 0.0, robot, z)) == 0.0  # inside the disc
+    # far enough that the turn keeps the margin: c_esc = 20 / sqrt(1 + π) > z
+    assert float(turning_ramp(world, -0.5 - 20 * 0.04, 0.0, 0.0, robot, z)) == 0.0
 
 
 def test_check_does_not_drive_up_to_an_edge_it_faces():

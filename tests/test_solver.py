@@ -1,5 +1,7 @@
 """The solver against an exact policy iteration written independently (dense NumPy)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -291,6 +293,35 @@ def test_obstacle_nodes_get_the_prohibitive_cost():
     iy = int(np.argmin(np.abs(mdp.grid.ey - (-2 - ref[t, 1]))))
     assert mdp.stage_state[t, ix, iy, 0] >= 1234.0
     assert mdp.stage_state[0, 10, 10, 4] == 0.0  # on the reference (θ node 4 is 0): zero cost
+
+
+def test_turning_cost_adds_the_turning_ramp_of_every_node():
+    """``turning_cost`` adds ``W · turning_ramp`` of each node's world pose (slice t: position
+    r_t + e, heading α_t + e_θ) to the state cost, computed here node by node; at its default 0
+    the settings' dict and content hash are those of before it existed."""
+    from gpijax.hashing import content_hash
+    from gpijax.mdp import turning_costs
+    from gpijax.safety import CONTACT_PROBABILITY, turning_ramp, z_score
+    from gpijax.scenario import Scenario
+
+    s = Scenario()
+    small = SolverSettings(res=(9, 9, 8), controls=(3, 3))
+    base = build_mdp(s, small)
+    priced = build_mdp(s, dataclasses.replace(small, turning_cost=50.0))
+    g, ref, z = base.grid, base.reference, z_score(CONTACT_PROBABILITY)
+    ramp = turning_costs(s, g, ref)
+    rng = np.random.default_rng(0)
+    for t, ix, iy, ith in zip(*(rng.integers(0, n, 40) for n in g.shape), strict=True):
+        want = turning_ramp(
+            s.world, ref[t, 0] + g.ex[ix], ref[t, 1] + g.ey[iy], ref[t, 2] + g.eth[ith], s.robot, z
+        )
+        assert ramp[t, ix, iy, ith] == pytest.approx(float(want))
+    assert ramp.max() > 0 and ramp.min() >= 0  # the default world's discs are faced somewhere
+    want = (base.stage_state.astype(np.float64) + 50.0 * ramp).astype(np.float32)
+    assert np.allclose(priced.stage_state, want, rtol=1e-6)
+    assert "turning_cost" not in small.to_dict()
+    assert dataclasses.replace(small, turning_cost=50.0).to_dict()["turning_cost"] == 50.0
+    assert content_hash(s, small) != content_hash(s, dataclasses.replace(small, turning_cost=50.0))
 
 
 def test_memory_estimate_refuses_big_grids():
