@@ -1,6 +1,7 @@
 """Which seeds of a stress range make contact: one controller on one scenario, seed by seed.
 
-    python -m benchmarks.stress_seeds SCENARIO gpi|cec [FIRST LAST] [--set K=V ...] [--out F.jsonl]
+    python -m benchmarks.stress_seeds SCENARIO gpi|cec [FIRST LAST] [--set K=V ...] [--solve K=V ...]
+        [--out F.jsonl]
 
 Runs the package defaults (GPI: the cached policy of the default grid served by ``LookupController``; CEC:
 ``CECSettings()``) on seeds ``FIRST..LAST-1`` (default 10000..10999, the stress seeds of
@@ -8,7 +9,8 @@ Runs the package defaults (GPI: the cached policy of the default grid served by 
 (seed, collision steps, outside steps, smallest clearance), the smallest clearance over all, its
 0.1 % quantile over the seeds, and the seconds taken. ``--set K=V`` changes one setting of the
 controller (a ``LookupController`` keyword or a ``CECSettings`` field, V a Python literal; the
-line records them under ``settings``). ``--out`` appends the line to a file. Progress (seeds
+line records them under ``settings``); ``--solve K=V`` changes one field of GPI's
+``SolverSettings`` (recorded under ``solve``). ``--out`` appends the line to a file. Progress (seeds
 done, seeds with contact, the smallest clearance so far, seconds) goes to stderr every tenth of
 the range. The failing seeds are the ones to trace (``gpijax simulate --seeds`` cannot pick a
 single seed).
@@ -32,6 +34,7 @@ def stress_seeds(
     last: int,
     settings: dict | None = None,
     progress: bool = False,
+    solve: dict | None = None,
 ) -> dict:
     from gpijax.scenario import load_scenario
     from gpijax.simulation import simulate
@@ -42,7 +45,7 @@ def stress_seeds(
         from gpijax.lookup import LookupController
         from gpijax.settings import SolverSettings
 
-        tab, _ = solve_cached(s, SolverSettings())
+        tab, _ = solve_cached(s, SolverSettings(**(solve or {})))
         ctrl = LookupController(tab, **(settings or {}))
     else:
         from cec import CECController, CECSettings
@@ -75,6 +78,7 @@ def stress_seeds(
         "q001_clearance": float(np.quantile(mins, 0.001)),
         "seconds": round(time.perf_counter() - t0),
         **({"settings": settings} if settings else {}),
+        **({"solve": solve} if solve else {}),
     }
 
 
@@ -92,6 +96,20 @@ def _setting_names(controller: str) -> set[str]:
     return {f.name for f in dataclasses.fields(CECSettings)}
 
 
+def _pairs(ap, flag: str, items: list[str]) -> dict:
+    """``K=V`` items as a dict, V a Python literal; a one-line usage error otherwise."""
+    out = {}
+    for item in items:
+        key, eq, value = (x.strip() for x in item.partition("="))
+        if not (eq and key):
+            ap.error(f"{flag} {item!r}: expected KEY=VALUE")
+        try:
+            out[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            ap.error(f"{flag} {item!r}: the value must be a Python literal (e.g. pose_weight=10.0)")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenario")
@@ -105,28 +123,39 @@ def main(argv: list[str] | None = None) -> int:
         help="one past the last seed (11000): seeds FIRST..LAST-1 run; the JSON's 'seeds' is [FIRST, LAST-1]",
     )
     ap.add_argument("--set", action="append", default=[], metavar="K=V", help="one setting")
+    ap.add_argument(
+        "--solve", action="append", default=[], metavar="K=V", help="one GPI solver setting"
+    )
     ap.add_argument("--out", help="append the JSON line to this file")
     args = ap.parse_args(argv)
     if args.last <= args.first:
         ap.error(
             f"LAST ({args.last}) must be above FIRST ({args.first}): seeds FIRST..LAST-1 are run"
         )
-    settings = {}
-    for item in args.set:
-        key, eq, value = (x.strip() for x in item.partition("="))
-        if not (eq and key):
-            ap.error(f"--set {item!r}: expected KEY=VALUE")
-        try:
-            settings[key] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            ap.error(f"--set {item!r}: the value must be a Python literal (e.g. pose_weight=10.0)")
+    settings, solve = _pairs(ap, "--set", args.set), _pairs(ap, "--solve", args.solve)
     known = _setting_names(args.controller)
     unknown = sorted(set(settings) - known)
     if unknown:
         ap.error(f"--set: {', '.join(unknown)} is not a {args.controller} setting")
+    if solve:
+        import dataclasses
+
+        from gpijax.settings import SolverSettings
+
+        if args.controller != "gpi":
+            ap.error("--solve: only the gpi controller is solved")
+        unknown = sorted(set(solve) - {f.name for f in dataclasses.fields(SolverSettings)})
+        if unknown:
+            ap.error(f"--solve: {', '.join(unknown)} is not a SolverSettings field")
     line = json.dumps(
         stress_seeds(
-            args.scenario, args.controller, args.first, args.last, settings or None, progress=True
+            args.scenario,
+            args.controller,
+            args.first,
+            args.last,
+            settings or None,
+            progress=True,
+            solve=solve or None,
         )
     )
     print(line, flush=True)

@@ -15,6 +15,9 @@ from benchmarks.stress_seeds import main
         (["default", "cec", "--set", "pose_weight=ten"], "must be a Python literal"),
         (["default", "cec", "--set", "no_such=1"], "no_such is not a cec setting"),
         (["default", "gpi", "--set", "pose_weight=1.0"], "pose_weight is not a gpi setting"),
+        (["default", "gpi", "--solve", "turning_cost"], "expected KEY=VALUE"),
+        (["default", "gpi", "--solve", "no_such=1"], "no_such is not a SolverSettings field"),
+        (["default", "cec", "--solve", "turning_cost=1.0"], "only the gpi controller is solved"),
     ],
 )
 def test_usage_errors_are_one_line(argv, fragment, capsys):
