@@ -130,9 +130,13 @@ SUITE_RESULTS = (
     "suite_choose_gpi_heading",
     "suite_choose_gpi_extent2",
     "suite_choose_gpi_heading_extent",
+    "suite_choose_gpi_turncost",
+    "suite_choose_gpi_turncost50",
+    "suite_choose_gpi_turncost_onestep",
     "suite_choose_cec",
     "suite_choose_cec_pose",
     "suite_report_variants_pose10",
+    "suite_report_variants_turncost50",
     "suite_stress",
 )
 
@@ -218,6 +222,21 @@ def _suite_choose_sections() -> list[Section]:
             " ±1 m gaussian-heading grid in the table above; `extent 0.8, heading interp` became"
             " the default.",
         ),
+        "gpi_turncost": (
+            "The price of turning in the solve",
+            " `SolverSettings.turning_cost` W (the state cost W · `safety.turning_ramp` of every"
+            " node, 2026-12-24) at three weights against the default (W = 0); the lookup is the"
+            " default's.",
+        ),
+        "gpi_turncost50": (
+            "The price of turning in the solve at W = 50",
+            " The same run's default rows are in the table above (the same code and seeds).",
+        ),
+        "gpi_turncost_onestep": (
+            "The price of turning in the solve with the one-step guard and check",
+            " W = 100 and 300 with the lookup's one-step guard and check"
+            " (`guard_turning=False, turning=False`), against the one-step lookup at W = 0.",
+        ),
         "cec": ("Choosing the CEC defaults on the suite", ""),
         "cec_pose": (
             "The CEC's pose cost on the choosing seeds",
@@ -244,24 +263,46 @@ def _suite_choose_sections() -> list[Section]:
     return out
 
 
+#: Alternatives reported beside the defaults: (result, title, what it is).
+REPORT_VARIANTS = (
+    (
+        "suite_report_variants_pose10",
+        "The CEC at GPI's safety standard (reporting seeds)",
+        'the CEC with the pose cost at weight 10 (`GPIJAX_SUITE_VARIANTS="pose cost 10" python -m'
+        " benchmarks.bench_suite --only report_variants --tag pose10`, 2026-12-20): the CEC held to"
+        " the price of turning that GPI's guard charges",
+    ),
+    (
+        "suite_report_variants_turncost50",
+        "GPI with the price of turning in the solve (reporting seeds)",
+        'GPI solved with `turning_cost=50` (`GPIJAX_SUITE_VARIANTS="turning cost 50" python -m'
+        " benchmarks.bench_suite --only report_variants --tag turncost50`, 2026-12-24), an option"
+        " that is not the default",
+    ),
+)
+
+
 def _suite_variants_section() -> list[Section]:
     """Alternatives that are not the default, on the reporting seeds beside the defaults."""
     from benchmarks.bench_suite import COLUMNS
 
-    doc, quick = _load("suite_report_variants_pose10")
-    if not doc:
-        return []
-    seeds = doc["seeds"]
-    body = (
-        f"Seeds {seeds[0]}..{seeds[-1]} of every suite scenario, the CEC with the pose cost at"
-        ' weight 10 (`GPIJAX_SUITE_VARIANTS="pose cost 10" python -m benchmarks.bench_suite'
-        " --only report_variants --tag pose10`, 2026-12-20): the CEC held to the price of turning"
-        " that GPI's guard charges, beside the defaults' rows of the suite table.\n\n"
-        + table(doc["summary"], list(doc["summary"][0]))
-        + "\n\nPer scenario:\n\n"
-        + table(doc["rows"], COLUMNS + ["stopped_in_margin", "safety_overrides", "step_ms_median"])
-    )
-    return [("The CEC at GPI's safety standard (reporting seeds)" + _tag(quick), body)]
+    out = []
+    for name, title, what in REPORT_VARIANTS:
+        doc, quick = _load(name)
+        if not doc:
+            continue
+        seeds = doc["seeds"]
+        body = (
+            f"Seeds {seeds[0]}..{seeds[-1]} of every suite scenario, {what}; beside the defaults'"
+            " rows of the suite table.\n\n"
+            + table(doc["summary"], list(doc["summary"][0]))
+            + "\n\nPer scenario:\n\n"
+            + table(
+                doc["rows"], COLUMNS + ["stopped_in_margin", "safety_overrides", "step_ms_median"]
+            )
+        )
+        out.append((title + _tag(quick), body))
+    return out
 
 
 def _stress_section() -> list[Section]:
@@ -307,12 +348,17 @@ def _stress_seeds_section() -> list[Section]:
         r["seeds"] = f"{r['seeds'][0]}..{r['seeds'][1]}"
         r["contact_seeds"] = " ".join(str(c[0]) for c in r["contact_seeds"]) or "none"
         r["settings"] = (
-            ", ".join(f"{k}={v}" for k, v in r.get("settings", {}).items()) or "defaults"
+            ", ".join(
+                [f"{k}={v}" for k, v in r.get("settings", {}).items()]
+                + [f"{k}={v} (solve)" for k, v in r.get("solve", {}).items()]
+            )
+            or "defaults"
         )
     notes = sorted({r["note"] for r in rows if r.get("note")})
     body = (
         "`python -m benchmarks.stress_seeds SCENARIO gpi|cec --out benchmarks/results/"
-        "stress_seeds.jsonl`: the package defaults (or the settings named, `--set K=V`) on the stress"
+        "stress_seeds.jsonl`: the package defaults (or the settings named: `--set K=V` for the"
+        " controller, `--solve K=V` for GPI's solve) on the stress"
         " seeds, with the seeds that make contact."
         + (f" Notes: {'; '.join(notes)}." if notes else "")
         + "\n\n"
@@ -451,9 +497,39 @@ def _floor_target(r: dict) -> str:
     return (
         f"\n\nTarget: the JAX sweep in at most 1.0x `numba_f32`'s time in one run ({verdict});"
         f" goal: at most 10x the arithmetic at peak ({arith:.1f}x here:"
-        f" {'met' if arith <= 10.0 else 'missed'}). What was tried on the kernel"
-        " and where its time goes by `jax.profiler`: the documentation's Benchmarks page,"
-        ' "Solver speed".'
+        f" {'met' if arith <= 10.0 else 'missed'})." + _one_core_line() + SWEEP_TARGET_NOTES
+    )
+
+
+#: What the kernel work behind the sweep target found (measured on this 2-core machine; each
+#: variant alternately against the kernel of its day in one process; the documentation's
+#: Benchmarks page, "Solver speed", has every figure).
+SWEEP_TARGET_NOTES = (
+    "\n\nWhere a pair's time goes (`jax.profiler`, one device, 21x21x40, 2026-12-24): the y steps"
+    " 29 %, the x steps 23 %, the θ step 12 % (a YNNPACK dot), the running minimum, its first"
+    " argmin and the old action's value with the tie rule 21 % (three loop fusions, each reading"
+    " every speed's values: XLA:CPU makes no multi-output loop fusion of them), pads and copies"
+    " 8 %. Tried and dropped, each slower than the kernel of its day: dense per-speed matrices"
+    " (`einsum`, 2.6x), per-node row starts (3-4x), K-tap windows (2.8x), ghost nodes (3.6-4x),"
+    " a 3-tap interior with the edges concatenated (3.7x), the θ step as 13 planes (1.4x), a"
+    " lanes-major reduction (2.7x), every speed's values stacked and reduced once (1.6-1.8x),"
+    " `vmap` over speeds (1.6x), and XLA:CPU's flags (fusion emitters, vector width, XNNPACK,"
+    " thunk runtime, Eigen threads, codegen split, backend opt level: none faster)."
+)
+
+
+def _one_core_line() -> str:
+    """The same pairing on one core (``taskset -c 0``, one JAX device, one Numba thread)."""
+    doc, _ = _load("tools_floor_onecore")
+    r = (doc or {}).get("floor") or {}
+    if r.get("jax_devices") != 1 or r.get("numba_threads") != 1:
+        return ""
+    return (
+        " On one core (`taskset -c 0`, one JAX device, one Numba thread;"
+        f" {str(doc.get('machine', {}).get('date', '?'))[:10]}):"
+        f" JAX {r['jax_s']:.3f} s against {r['numba_f32_s']:.3f} s,"
+        f" {r['jax_over_numba_f32']:.2f}x: the two cores split JAX's sweep less evenly than"
+        " Numba's, and one core already runs it slower."
     )
 
 

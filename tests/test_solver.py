@@ -317,6 +317,21 @@ def test_turning_cost_adds_the_turning_ramp_of_every_node():
         )
         assert ramp[t, ix, iy, ith] == pytest.approx(float(want))
     assert ramp.max() > 0 and ramp.min() >= 0  # the default world's discs are faced somewhere
+    # every node at once, none skipped: the positions left out far from the edges are exact zeros
+    full = np.stack(
+        [
+            turning_ramp(
+                s.world,
+                (ref[t, 0] + g.ex)[:, None, None],
+                (ref[t, 1] + g.ey)[None, :, None],
+                (ref[t, 2] + g.eth)[None, None, :],
+                s.robot,
+                z,
+            )
+            for t in range(g.period)
+        ]
+    )
+    assert np.array_equal(ramp, full) and (full == 0).any()
     want = (base.stage_state.astype(np.float64) + 50.0 * ramp).astype(np.float32)
     assert np.allclose(priced.stage_state, want, rtol=1e-6)
     assert "turning_cost" not in small.to_dict()
