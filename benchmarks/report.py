@@ -195,6 +195,17 @@ def _bound_section() -> list[Section]:
     return _section("suite_bound", "Perfect-information bound", _bound_body)
 
 
+def _variants_body(doc: dict, intro: str, columns: list[str]) -> str:
+    """A suite run of controller variants: ``intro``, the summary over the suite, the rows."""
+    return (
+        intro
+        + "\n\n"
+        + table(doc["summary"], list(doc["summary"][0]))
+        + "\n\nPer scenario:\n\n"
+        + table(doc["rows"], columns)
+    )
+
+
 def _suite_choose_sections() -> list[Section]:
     """The alternatives behind the GPI and the CEC defaults, on the choosing seeds."""
     from benchmarks.bench_suite import COLUMNS
@@ -250,16 +261,12 @@ def _suite_choose_sections() -> list[Section]:
         if not choose:
             continue
         seeds = choose["seeds"]
-        body = (
+        intro = (
             f"Seeds {seeds[0]}..{seeds[-1]} of every suite scenario (the seeds defaults are chosen on;"
-            f" the suite table above reports on other seeds).{note}\n\n"
-            + table(choose["summary"], list(choose["summary"][0]))
-            + "\n\nPer scenario:\n\n"
-            + table(
-                choose["rows"], COLUMNS + ["clamped_steps", "stopped_in_margin", "safety_overrides"]
-            )
+            f" the suite table above reports on other seeds).{note}"
         )
-        out.append((title + _tag(quick), body))
+        extra = ["clamped_steps", "stopped_in_margin", "safety_overrides"]
+        out.append((title + _tag(quick), _variants_body(choose, intro, COLUMNS + extra)))
     return out
 
 
@@ -292,16 +299,12 @@ def _suite_variants_section() -> list[Section]:
         if not doc:
             continue
         seeds = doc["seeds"]
-        body = (
+        intro = (
             f"Seeds {seeds[0]}..{seeds[-1]} of every suite scenario, {what}; beside the defaults'"
-            " rows of the suite table.\n\n"
-            + table(doc["summary"], list(doc["summary"][0]))
-            + "\n\nPer scenario:\n\n"
-            + table(
-                doc["rows"], COLUMNS + ["stopped_in_margin", "safety_overrides", "step_ms_median"]
-            )
+            " rows of the suite table."
         )
-        out.append((title + _tag(quick), body))
+        extra = ["stopped_in_margin", "safety_overrides", "step_ms_median"]
+        out.append((title + _tag(quick), _variants_body(doc, intro, COLUMNS + extra)))
     return out
 
 
