@@ -89,6 +89,11 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "turning cost 50": ([], {"turning_cost": 50.0}, {}),
     "turning cost 100": ([], {"turning_cost": 100.0}, {}),
     "turning cost 300": ([], {"turning_cost": 300.0}, {}),
+    "turning cost 50, one-step guard and check": (
+        [],
+        {"turning_cost": 50.0},
+        {"guard_turning": False, "turning": False},
+    ),
     "turning cost 100, one-step guard and check": (
         [],
         {"turning_cost": 100.0},

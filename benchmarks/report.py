@@ -133,6 +133,7 @@ SUITE_RESULTS = (
     "suite_choose_gpi_turncost",
     "suite_choose_gpi_turncost50",
     "suite_choose_gpi_turncost_onestep",
+    "suite_choose_gpi_turncost50_onestep",
     "suite_choose_cec",
     "suite_choose_cec_pose",
     "suite_report_variants_pose10",
@@ -242,6 +243,11 @@ def _suite_choose_sections() -> list[Section]:
         "gpi_turncost50": (
             "The price of turning in the solve at W = 50",
             " The same run's default rows are in the table above (the same code and seeds).",
+        ),
+        "gpi_turncost50_onestep": (
+            "The price of turning in the solve at W = 50 with the one-step guard and check",
+            " The lookup's one-step guard and check (`guard_turning=False, turning=False`) on the"
+            " W = 50 policies; the default's rows are in the first table of these.",
         ),
         "gpi_turncost_onestep": (
             "The price of turning in the solve with the one-step guard and check",
