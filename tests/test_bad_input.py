@@ -147,6 +147,8 @@ ARG_CASES = [
     ("--obstacle-cost", ["solve", "--obstacle-cost", "inf"]),
     ("--obstacle-margin", ["solve", "--obstacle-margin", "nan"]),
     ("--obstacle-margin", ["solve", "--obstacle-margin", "-0.1"]),
+    ("--turning-cost", ["solve", "--turning-cost", "nan"]),
+    ("--turning-cost", ["solve", "--turning-cost", "-1"]),
     ("--res", ["solve", "--res", "21x21"]),
     ("--res", ["solve", "--res", "7x7x+8"]),
     ("--res", ["solve", "--res", "7x7x-8"]),
