@@ -147,6 +147,10 @@ def main(argv: list[str] | None = None) -> int:
         unknown = sorted(set(solve) - {f.name for f in dataclasses.fields(SolverSettings)})
         if unknown:
             ap.error(f"--solve: {', '.join(unknown)} is not a SolverSettings field")
+        try:  # the values too, before anything is solved or run
+            SolverSettings(**solve)
+        except (ValueError, TypeError) as exc:  # GpijaxError is a ValueError
+            ap.error(f"--solve: {exc}")
     line = json.dumps(
         stress_seeds(
             args.scenario,

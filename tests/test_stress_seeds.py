@@ -17,6 +17,7 @@ from benchmarks.stress_seeds import main
         (["default", "gpi", "--set", "pose_weight=1.0"], "pose_weight is not a gpi setting"),
         (["default", "gpi", "--solve", "turning_cost"], "expected KEY=VALUE"),
         (["default", "gpi", "--solve", "no_such=1"], "no_such is not a SolverSettings field"),
+        (["default", "gpi", "--solve", "turning_cost=-1.0"], "--solve: turning_cost must be"),
         (["default", "cec", "--solve", "turning_cost=1.0"], "only the gpi controller is solved"),
     ],
 )
