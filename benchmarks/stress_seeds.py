@@ -7,7 +7,10 @@ Runs the package defaults (GPI: the cached policy of the default grid served by 
 ``CECSettings()``) on seeds ``FIRST..LAST-1`` (default 10000..10999, the stress seeds of
 ``bench_suite --only stress``) and prints one JSON line: the seeds with a collision or outside step
 (seed, collision steps, outside steps, smallest clearance), the smallest clearance over all, its
-0.1 % quantile over the seeds, and the seconds taken. ``--set K=V`` changes one setting of the
+0.1 % quantile over the seeds, the risk the runs spent (``collision_risk``, ``outside_risk``: the
+scores of the same names summed over the seeds, an upper bound of the expected number of
+collision and outside steps in the range, :func:`gpijax.safety.contact_risk`), and the seconds
+taken. ``--set K=V`` changes one setting of the
 controller (a ``LookupController`` keyword or a ``CECSettings`` field, V a Python literal; the
 line records them under ``settings``); ``--solve K=V`` changes one field of GPI's
 ``SolverSettings`` (recorded under ``solve``). ``--out`` appends the line to a file. Progress (seeds
@@ -52,18 +55,20 @@ def stress_seeds(
 
         ctrl = CECController(s, CECSettings(**(settings or {})))
     t0 = time.perf_counter()
-    bad, mins = [], []
+    bad, mins, risk, risk_out = [], [], 0.0, 0.0
     every = max(1, (last - first) // 10)
     for seed in range(first, last):
         sc = simulate(s, ctrl, seed=seed).scores
         mins.append(sc["min_clearance"])
+        risk, risk_out = risk + sc["collision_risk"], risk_out + sc["outside_risk"]
         if sc["collision_steps"] or sc["outside_steps"]:
             bad.append([seed, sc["collision_steps"], sc["outside_steps"], sc["min_clearance"]])
         done = seed - first + 1
         if progress and (done % every == 0 or seed == last - 1):
             print(
                 f"stress {name} {controller}: {done}/{last - first} seeds, {len(bad)} with"
-                f" contact, smallest clearance {min(mins):.4f} m, {time.perf_counter() - t0:.0f} s",
+                f" contact, smallest clearance {min(mins):.4f} m, risk spent {risk:.2e} collision"
+                f" steps expected, {time.perf_counter() - t0:.0f} s",
                 file=sys.stderr,
                 flush=True,
             )
@@ -76,6 +81,8 @@ def stress_seeds(
         "outside_steps": int(sum(b[2] for b in bad)),
         "min_clearance": float(min(mins)),
         "q001_clearance": float(np.quantile(mins, 0.001)),
+        "collision_risk": float(risk),
+        "outside_risk": float(risk_out),
         "seconds": round(time.perf_counter() - t0),
         **({"settings": settings} if settings else {}),
         **({"solve": solve} if solve else {}),

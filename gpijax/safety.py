@@ -65,6 +65,13 @@ noise's random walk carries it in;
 may find no admissible control, when the one that maximises the normalised clearance of ``p'`` is
 returned. Each replacement is counted (``safety_overrides`` in the scores).
 
+**The risk a run spends** (:func:`contact_risk`). Given the run so far, step ``k``'s chance of
+contact is a Gaussian tail at its noise-free next position; summed over the steps it is the
+``collision_risk`` (and ``outside_risk``) of every simulated run's scores. Averaged over seeds it
+bounds the expected number of contact steps from above (exactly, for leaving the workspace), so a
+few hundred seeds measure a contact rate that counting would need many thousands for: contacts
+are rare, the risk is spent on every step.
+
 Example::
 
     >>> from gpijax import Scenario
@@ -316,6 +323,72 @@ def next_positions(state, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndar
     """Noise-free next positions ``p + Δ v (cos θ, sin θ)`` for speeds ``v``."""
     v = np.asarray(v, dtype=float)
     return state[0] + dt * v * math.cos(state[2]), state[1] + dt * v * math.sin(state[2])
+
+
+def gaussian_tail(c) -> np.ndarray:
+    """``Q(c) = 1 − Φ(c) = erfc(c / √2) / 2``, elementwise (exact to double precision in the tail)."""
+    c = np.asarray(c, dtype=float)
+    return 0.5 * np.asarray(_ERFC(c / math.sqrt(2.0)), dtype=float)
+
+
+_ERFC = np.frompyfunc(math.erfc, 1, 1)
+
+
+def contact_risk(world, robot, states, controls) -> tuple[np.ndarray, np.ndarray]:
+    r"""Each step's chance of contact given the run so far: the risk the run spent, step by step.
+
+    Step ``k`` moves the robot to ``p_{k+1} = \hat p_{k+1} + w_p`` with ``\hat p_{k+1}`` the
+    noise-free next position of the control applied and ``w_p ~ N(0, diag(σ_x², σ_y²))``
+    independent of everything before it. So, given the run up to step ``k``,
+
+    .. math::
+
+        r_k = P_{out} + \sum_i Q\big(c_i(\hat p_{k+1})\big) \;\ge\;
+              P(p_{k+1} \notin \text{free} \mid x_k, u_k),
+        \qquad P_{out} = 1 - (1 - Q_{x_0} - Q_{x_1})(1 - Q_{y_0} - Q_{y_1}),
+
+    with ``c_i`` the clearance to obstacle ``i`` in units of the noise std along its normal at
+    the nearest boundary point (:func:`edge_clearances`) and ``Q = 1 − Φ``
+    (:func:`gaussian_tail`). ``P_{out}``, the chance of leaving the workspace, is exact (each
+    wall's ``Q`` of its clearance in ``σ_x`` or ``σ_y``; the x and y noise are independent).
+    Each obstacle's term is the chance of crossing the tangent line at its nearest boundary
+    point, and a disc, a box or a convex polygon lies wholly beyond that line, so the term bounds
+    the chance of entering it; the sum is a union bound. By the tower property ``E[Σ_k r_k] ≥
+    E[collision_steps]``: averaged over seeds, ``Σ_k r_k`` estimates an upper bound of the expected
+    number of contact steps, two pushes in a row included (the second step's ``r`` is large once
+    the first push has carried the robot in), with far less variance than counting the rare
+    contacts themselves.
+
+    Args:
+        world: the scenario's :class:`~gpijax.scenario.World`.
+        robot: the scenario's :class:`~gpijax.scenario.Robot` (noise and time step).
+        states: ``(K + 1, 3)`` states ``x_0..x_K`` of a run.
+        controls: ``(K, 2)`` controls as applied.
+
+    Returns:
+        ``(r_collision, r_outside)``, each ``(K,)``: the bound ``r_k`` above, and ``P_{out}`` alone
+        (the chance of leaving the workspace, exact).
+
+    Example::
+
+        >>> import numpy as np
+        >>> from gpijax import Scenario
+        >>> s = Scenario()
+        >>> cx, cy, r = s.world.obstacles[0]  # parked 4 noise stds in front of a disc
+        >>> x = np.array([[cx - r - 4 * s.robot.noise_std[0], cy, 0.0]] * 2)
+        >>> rc, ro = contact_risk(s.world, s.robot, x, np.zeros((1, 2)))
+        >>> f"{rc[0]:.2e}", bool(ro[0] < 1e-12)
+        ('3.17e-05', True)
+    """
+    x = np.asarray(states, dtype=float)[:-1]
+    u = np.asarray(controls, dtype=float)
+    dt = float(robot.dt)
+    px = x[:, 0] + dt * u[:, 0] * np.cos(x[:, 2])
+    py = x[:, 1] + dt * u[:, 0] * np.sin(x[:, 2])
+    q = gaussian_tail(edge_clearances(world, px, py, position_stds(robot))[0])
+    # the walls exactly: x and y noise are independent, and each axis leaves one way at a time
+    outside = 1.0 - (1.0 - q[:, 0] - q[:, 1]) * (1.0 - q[:, 2] - q[:, 3])
+    return outside + np.sum(q[:, 4:], axis=-1), outside
 
 
 class SafetyCheck:

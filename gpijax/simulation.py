@@ -23,6 +23,7 @@ import numpy as np
 
 from .controllers import Controller
 from .dynamics import unicycle_step
+from .safety import contact_risk
 from .scenario import Scenario
 from .scores import score_episode, summarize
 
@@ -34,7 +35,11 @@ class EpisodeResult:
     Attributes:
         states: ``(K + 1, 3)``; references: ``(K + 1, 3)`` (reference of the same step);
         controls: ``(K, 2)`` as applied (after clipping); step_ms: ``(K,)`` controller time;
-        times: ``(K + 1,)`` in seconds; scores: dict of :data:`gpijax.scores.SCORE_NAMES`.
+        times: ``(K + 1,)`` in seconds; scores: dict of :data:`gpijax.scores.SCORE_NAMES`, plus
+        ``collision_risk`` and ``outside_risk`` (the risk the run spent:
+        :func:`gpijax.safety.contact_risk` summed over its steps; their means over seeds bound
+        the expected ``collision_steps`` and ``outside_steps``) and the controller's own
+        ``episode_stats``.
     """
 
     states: np.ndarray
@@ -92,6 +97,9 @@ def simulate(
         u[k] = np.clip(np.asarray(uk, dtype=float), lo, hi)
         x[k + 1] = unicycle_step(x[k], u[k], rb.dt, noise=w[k])
     scores = score_episode(x, ref, scenario.world, ms)
+    r_collision, r_outside = contact_risk(scenario.world, rb, x, u)
+    scores["collision_risk"] = float(np.sum(r_collision))
+    scores["outside_risk"] = float(np.sum(r_outside))
     if hasattr(controller, "episode_stats"):  # e.g. solver failures of an optimising controller
         scores.update(controller.episode_stats())
     return EpisodeResult(x, ref, u, ms, np.arange(K + 1) * rb.dt, scores, seed)

@@ -16,9 +16,11 @@ from cec import CECController, CECSettings
 from gpijax.errors import GpijaxError
 from gpijax.safety import (
     SafetyCheck,
+    contact_risk,
     edge_clearances,
     escape_clearance,
     first_step_margin,
+    gaussian_tail,
     margin_sequence,
     normalized_clearance,
     turn_steps,
@@ -324,3 +326,99 @@ def test_edge_clearances_minimum_is_the_normalized_clearance(name):
         edge_clearances(s.world, px, py, stds, walls=False)[0].min(-1),
         normalized_clearance(s.world, px, py, stds, walls=False),
     )
+
+
+def test_gaussian_tail_against_a_normal_table():
+    for c, q in ((0.0, 0.5), (1.0, 0.158655254), (2.0, 0.022750132), (4.753424, 1e-6)):
+        assert float(gaussian_tail(c)) == pytest.approx(q, rel=2e-6)
+    assert float(gaussian_tail(-2.0)) == pytest.approx(1.0 - 0.022750132, rel=1e-9)
+    assert 0.0 < float(gaussian_tail(30.0)) < 1e-190  # erfc keeps the far tail, 1 - Φ is 0.0
+
+
+def test_contact_risk_by_hand():
+    """One disc at the origin, anisotropic noise; the steps' risks against Q by hand."""
+    world = World(workspace=(-3.0, 3.0, -2.0, 2.0), obstacles=((0.0, 0.0, 0.5),))
+    rb = Robot(dt=0.5, noise_std=(0.1, 0.02, 0.01))
+    q1, q2 = 0.158655254, 0.022750132  # Q(1), Q(2)
+    states = np.array(
+        [
+            [0.7, 0.0, 0.0],  # standing 0.2 m right of the disc (2 σ_x): Q(2)
+            [1.3, 0.0, np.pi],  # driving 0.6 m towards it, ends 0.2 m from it: Q(2)
+            [2.9, 0.0, 0.0],  # standing 0.1 m from the right wall (1 σ_x): Q(1)
+            [0.0, 0.6, 0.0],  # 0.1 m above the disc, σ_y = 0.02: Q(5)
+        ]
+    )
+    controls = np.array([[0.0, 0.3], [1.2, 0.0], [0.0, 0.0]])  # the ω does not move p'
+    rc, ro = contact_risk(world, rb, states, controls)
+    np.testing.assert_allclose(rc, [q2, q2, q1], rtol=1e-6)
+    np.testing.assert_allclose(ro, [0.0, 0.0, q1], rtol=1e-6, atol=1e-30)
+    # the last state standing still: the disc 5 σ_y away, the top wall 1.4 m = 70 σ_y
+    rc, ro = contact_risk(world, rb, states[3:].repeat(2, 0), np.zeros((1, 2)))
+    assert rc[0] == pytest.approx(2.866515718e-7, rel=1e-6) and ro[0] < 1e-100
+    # inside the disc the next step is inside with probability near 1 (at its centre: Q(-5))
+    rc, _ = contact_risk(world, rb, np.zeros((2, 3)), np.zeros((1, 2)))
+    assert rc[0] == pytest.approx(1.0 - 2.866515718e-7, rel=1e-9)
+    # doubling the noise moves each risk as Q(d / σ) says: 2 σ becomes 1 σ
+    loud = Robot(dt=0.5, noise_std=(0.2, 0.04, 0.01))
+    rc, _ = contact_risk(world, loud, states[:2], controls[:1])
+    assert rc[0] == pytest.approx(q1, rel=1e-6)
+
+
+def test_contact_risk_is_exact_at_a_corner():
+    """Two walls at once: the workspace is left with 1 - (1 - Q_x)(1 - Q_y), not Q_x + Q_y."""
+    world = World(workspace=(0.0, 1.0, 0.0, 1.0), obstacles=())
+    rb = Robot(noise_std=(0.1, 0.05, 0.0))
+    corner = np.array([[0.1, 0.05, 0.0]] * 2)  # 1 σ_x from x = 0 and 1 σ_y from y = 0
+    rc, ro = contact_risk(world, rb, corner, np.zeros((1, 2)))
+    q1 = 0.158655254
+    assert ro[0] == pytest.approx(1.0 - (1.0 - q1) ** 2, rel=1e-6)
+    assert rc[0] == ro[0]  # no obstacles: contact is leaving the workspace
+    # Monte Carlo with 200 000 draws of the next position
+    w = np.random.default_rng(1).normal(size=(200_000, 2)) * (0.1, 0.05)
+    freq = np.mean(~world.in_workspace(0.1 + w[:, 0], 0.05 + w[:, 1]))
+    assert freq == pytest.approx(ro[0], rel=0.02)  # binomial sd ~ 0.5 % of it
+
+
+@pytest.mark.parametrize("kind", ["disc", "box", "polygon"])
+def test_contact_risk_bounds_the_chance_of_entering(kind):
+    """Monte Carlo: the chance that the next position is inside an obstacle is at most its risk
+    term (the tangent line's), and close to it for a disc large against the noise."""
+    shapes = {
+        "disc": {"obstacles": ((0.0, 0.0, 0.5),)},
+        "box": {"obstacles": (), "boxes": ((0.0, 0.0, 1.0, 0.6, 0.4),)},
+        "polygon": {"obstacles": (), "polygons": (((-0.5, -0.4), (0.6, -0.3), (0.1, 0.5)),)},
+    }[kind]
+    world = World(workspace=(-5.0, 5.0, -5.0, 5.0), **shapes)
+    rb = Robot(noise_std=(0.08, 0.05, 0.0))
+    rng = np.random.default_rng(2)
+    w = rng.normal(size=(100_000, 2)) * (0.08, 0.05)
+    for angle in np.linspace(0.0, 2 * np.pi, 7, endpoint=False):
+        # a point outside, 1.5 noise stds or so beyond the boundary along this direction
+        d = np.array([np.cos(angle), np.sin(angle)])
+        t = np.linspace(0.0, 2.0, 2001)
+        out = world.clearance(t * d[0], t * d[1]) > 0.1
+        p = t[np.argmax(out)] * d
+        rc, _ = contact_risk(world, rb, np.array([[*p, 0.0]] * 2), np.zeros((1, 2)))
+        freq = np.mean(world.clearance(p[0] + w[:, 0], p[1] + w[:, 1]) < 0.0)
+        assert freq <= rc[0] * 1.03 + 3e-4, (angle, freq, rc[0])
+        if kind == "disc":  # near a corner the wedge is entered far less often than its line
+            assert freq >= 0.7 * rc[0], (angle, freq, rc[0])
+
+
+def test_collision_risk_matches_the_counts_in_expectation():
+    """The tower property on closed loops: a crude controller that hits discs and walls often;
+    its runs' risk against their counted contact steps, paired seed by seed (20 seeds)."""
+    from gpijax import SimpleController, simulate
+
+    s = Scenario()
+    ctrl = SimpleController(s)
+    runs = [simulate(s, ctrl, seed=seed).scores for seed in range(20)]
+    out = np.array([r["outside_steps"] - r["outside_risk"] for r in runs])
+    col = np.array([r["collision_steps"] - r["collision_risk"] for r in runs])
+    assert np.mean([r["collision_steps"] for r in runs]) > 20  # contact is common here
+    # leaving the workspace is priced exactly: the mean difference is zero within noise
+    assert abs(out.mean()) < 3 * out.std(ddof=1) / np.sqrt(len(out)) + 1e-9
+    # the obstacles' bound sits above the counts, and not far above (the tangent lines' slack)
+    assert col.mean() < 3 * col.std(ddof=1) / np.sqrt(len(col))
+    total = np.mean([r["collision_risk"] for r in runs])
+    assert -col.mean() < 0.05 * total
