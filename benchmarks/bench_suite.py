@@ -89,6 +89,10 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "turning cost 50": ([], {"turning_cost": 50.0}, {}),
     "turning cost 100": ([], {"turning_cost": 100.0}, {}),
     "turning cost 300": ([], {"turning_cost": 300.0}, {}),
+    "risk cost 1e4": ([], {"risk_cost": 1e4}, {}),
+    "risk cost 3e4": ([], {"risk_cost": 3e4}, {}),
+    "risk cost 1e5": ([], {"risk_cost": 1e5}, {}),
+    "risk cost 3e5": ([], {"risk_cost": 3e5}, {}),
     "turning cost 50, one-step guard and check": (
         [],
         {"turning_cost": 50.0},
@@ -194,6 +198,8 @@ def _row(name: str, controller: str, result: dict, floor: float) -> dict:
             "step_ms_median",
         ],
     )
+    if "collision_risk" in result["summary"]:  # the risk spent: a mean over the seeds
+        row["collision_risk"] = result["summary"]["collision_risk"]["mean"]
     return row | seed_row(result, [k for k in CONTROLLER_STATS if k in result["summary"]])
 
 
@@ -267,6 +273,12 @@ def summarize_variants(rows: list[dict]) -> list[dict]:
                 ),
                 "seeds_colliding": sum(r["seeds_colliding"] for r in mine),
                 "max_outside_steps": max(r["max_outside_steps"] for r in mine),
+                # the expected collision steps (at most) in 1000 seeds of every scenario
+                **(
+                    {"risk_per_1000": 1000.0 * sum(r["collision_risk"] for r in mine)}
+                    if all("collision_risk" in r for r in mine)
+                    else {}
+                ),
             }
         )
     return out

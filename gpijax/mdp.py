@@ -135,6 +135,17 @@ def turning_costs(scenario: Scenario, grid: ErrorGrid, ref: np.ndarray) -> np.nd
     return out
 
 
+def risk_costs(scenario: Scenario, grid: ErrorGrid, ref: np.ndarray) -> np.ndarray:
+    """``(T, NX, NY)`` :func:`~gpijax.safety.position_risk` of every node's position (slice t:
+    ``r_t + (e_x, e_y)``): the chance that one step of the robot's position noise carries it from
+    there into an obstacle or out of the workspace."""
+    from .safety import position_risk
+
+    px = ref[:-1, 0, None, None] + grid.ex[None, :, None]
+    py = ref[:-1, 1, None, None] + grid.ey[None, None, :]
+    return position_risk(scenario.world, scenario.robot, px, py)[0]
+
+
 def build_mdp(scenario: Scenario, settings: SolverSettings) -> DiscreteMDP:
     """Discretize ``scenario`` on the grid of ``settings``."""
     grid = error_grid(scenario, settings)
@@ -153,6 +164,8 @@ def build_mdp(scenario: Scenario, settings: SolverSettings) -> DiscreteMDP:
     stage = track[None] + settings.obstacle_cost * blocked[..., None]
     if settings.turning_cost > 0:
         stage = stage + settings.turning_cost * turning_costs(scenario, grid, ref)
+    if settings.risk_cost > 0:
+        stage = stage + settings.risk_cost * risk_costs(scenario, grid, ref)[..., None]
     stage_u = c.R[0] * v[:, None] ** 2 + c.R[1] * w[None, :] ** 2
     axes = build_axes(scenario, settings, grid)
     return DiscreteMDP(

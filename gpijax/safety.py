@@ -385,10 +385,17 @@ def contact_risk(world, robot, states, controls) -> tuple[np.ndarray, np.ndarray
     dt = float(robot.dt)
     px = x[:, 0] + dt * u[:, 0] * np.cos(x[:, 2])
     py = x[:, 1] + dt * u[:, 0] * np.sin(x[:, 2])
+    return position_risk(world, robot, px, py)
+
+
+def position_risk(world, robot, px, py) -> tuple[np.ndarray, np.ndarray]:
+    """``(r, P_out)`` of :func:`contact_risk` for noise-free next positions ``(px, py)``
+    (broadcast): the chance, at most, that one step of the robot's position noise carries a
+    robot planned to ``p`` into an obstacle or out of the workspace, and out of it alone."""
     q = gaussian_tail(edge_clearances(world, px, py, position_stds(robot))[0])
     # the walls exactly: x and y noise are independent, and each axis leaves one way at a time
-    outside = 1.0 - (1.0 - q[:, 0] - q[:, 1]) * (1.0 - q[:, 2] - q[:, 3])
-    return outside + np.sum(q[:, 4:], axis=-1), outside
+    outside = 1.0 - (1.0 - q[..., 0] - q[..., 1]) * (1.0 - q[..., 2] - q[..., 3])
+    return outside + np.sum(q[..., 4:], axis=-1), outside
 
 
 class SafetyCheck:

@@ -24,7 +24,7 @@ METHODS = ("ordered", "mpi")
 MPI_EVAL_SWEEPS = 5  # the evaluation sweeps per improvement of "mpi" when eval_sweeps is None
 #: Fields added after policy files were first written, with the value that means "as before":
 #: left out of :meth:`SolverSettings.to_dict` at that value (older files' hashes still hold).
-ADDED_FIELDS = {"turning_cost": 0.0}
+ADDED_FIELDS = {"turning_cost": 0.0, "risk_cost": 0.0}
 #: How :class:`~gpijax.lookup.LookupController` reads a solved policy, and the default of the
 #: library, the CLI (``--lookup``), the demo and the notebooks (defined here once, JAX- and
 #: h5py-free, so the CLI can list them without importing the lookup module).
@@ -143,6 +143,12 @@ class SolverSettings:
             ``turning_cost`` times how far that turn takes its clearance into the risk budget's
             margin (:func:`gpijax.safety.turning_ramp`), so the solve plans approaches that do
             not stop or turn facing an edge.
+        risk_cost: weight of the risk a node spends in the state cost (0: off): a node costs
+            ``risk_cost`` times the chance that one step of the position noise carries a robot
+            standing there into an obstacle or out of the workspace
+            (:func:`gpijax.safety.position_risk`: the full Gaussian tail, which the transition
+            stencil, whose weights stop at 1e-3, and the grid's spacing cut off), so the value
+            function pays for each step spent near an edge by how likely contact is from there.
     """
 
     res: tuple[int, int, int] = grid(
@@ -192,6 +198,9 @@ class SolverSettings:
     quadrature: int = integer(3, "Gauss-Hermite points per axis of the interp model", lo=1, hi=5)
     turning_cost: float = number(
         0.0, "state cost weight of the turning in place a pose needs beside an edge", lo=0.0
+    )
+    risk_cost: float = number(
+        0.0, "state cost weight of the chance of contact in one step from a node", lo=0.0
     )
 
     def __post_init__(self):

@@ -149,6 +149,8 @@ ARG_CASES = [
     ("--obstacle-margin", ["solve", "--obstacle-margin", "-0.1"]),
     ("--turning-cost", ["solve", "--turning-cost", "nan"]),
     ("--turning-cost", ["solve", "--turning-cost", "-1"]),
+    ("--risk-cost", ["solve", "--risk-cost", "nan"]),
+    ("--risk-cost", ["solve", "--risk-cost", "-1"]),
     ("--res", ["solve", "--res", "21x21"]),
     ("--res", ["solve", "--res", "7x7x+8"]),
     ("--res", ["solve", "--res", "7x7x-8"]),

@@ -339,6 +339,45 @@ def test_turning_cost_adds_the_turning_ramp_of_every_node():
     assert content_hash(s, small) != content_hash(s, dataclasses.replace(small, turning_cost=50.0))
 
 
+def test_risk_cost_adds_the_one_step_contact_chance_of_every_node():
+    """``risk_cost`` adds ``λ · P(contact in one step from the node's position)`` to the state
+    cost, here by hand from Q of each edge's clearance in its noise std (the two discs and the
+    four walls of the default world), the same for every heading; at its default 0 the
+    settings' dict and content hash are those of before it existed."""
+    import math
+    from statistics import NormalDist
+
+    from gpijax.hashing import content_hash
+    from gpijax.mdp import risk_costs
+    from gpijax.scenario import Scenario
+
+    s = Scenario()
+    small = SolverSettings(res=(9, 9, 8), controls=(3, 3))
+    base = build_mdp(s, small)
+    priced = build_mdp(s, dataclasses.replace(small, risk_cost=1e4))
+    g, ref = base.grid, base.reference
+    risk = risk_costs(s, g, ref)
+    assert risk.shape == (g.period, g.nx, g.ny)
+    tail = lambda c: 1.0 - NormalDist().cdf(c)  # noqa: E731 (fine where c is not far out)
+    sx, sy = s.robot.noise_std[:2]
+    x0, x1, y0, y1 = s.world.workspace
+    rng = np.random.default_rng(0)
+    for t, ix, iy in zip(*(rng.integers(0, n, 60) for n in g.shape[:3]), strict=True):
+        px, py = ref[t, 0] + g.ex[ix], ref[t, 1] + g.ey[iy]
+        qx = tail((px - x0) / sx) + tail((x1 - px) / sx)
+        qy = tail((py - y0) / sy) + tail((y1 - py) / sy)
+        want = 1.0 - (1.0 - qx) * (1.0 - qy)
+        for cx, cy, r in s.world.obstacles:  # isotropic noise here: σ_n = σ_x
+            want += tail((math.hypot(px - cx, py - cy) - r) / sx)
+        assert risk[t, ix, iy] == pytest.approx(want, rel=1e-6, abs=1e-15)
+    assert risk.max() > 0.5  # some nodes lie inside a disc
+    want = (base.stage_state.astype(np.float64) + 1e4 * risk[..., None]).astype(np.float32)
+    assert np.allclose(priced.stage_state, want, rtol=1e-6)
+    assert "risk_cost" not in small.to_dict()
+    assert dataclasses.replace(small, risk_cost=1e4).to_dict()["risk_cost"] == 1e4
+    assert content_hash(s, small) != content_hash(s, dataclasses.replace(small, risk_cost=1e4))
+
+
 def test_memory_estimate_refuses_big_grids():
     from gpijax.scenario import Scenario
 
