@@ -13,7 +13,7 @@ value and (``terminal="gpi"``) that slice's fitted coefficients (:mod:`cec.termi
     \min_{U, E, S}\; \sum_{k=0}^{N-1} γ^k \big[ℓ_e(e_k) + u_kᵀ R u_k
         + w_s \sum_j a_j(p_k) \max(0, v_s - v_k)^2\big]
         + γ w_f \sum_j a_j(p_1) \max(0, -t(θ_1)ᵀ n_j(p_1))^2
-        + γ w_p \sum_j P_j(p_0, p_1, θ_1)
+        + γ w_p \sum_j P_j(p_0, p_1, θ_1) + λ \sum_{k=1}^{N} γ^k r(p_k)
         + γ^N V_f(e_N) + ρ \sum (S + S^2)
 
 with the scenario's own state cost (:meth:`gpijax.scenario.Cost.tracking_cost`, the same stage
@@ -113,6 +113,14 @@ plans do not see replaces the same blocked plan step after step); as a soft cost
 of the CEC's contacts in the stress runs, at 2-6 % of tracking on the scenarios whose
 reference runs into discs (docs: "Choosing the defaults").
 
+The **risk cost** (``CECSettings.risk_weight = λ > 0``; off by default) is GPI's
+``SolverSettings.risk_cost`` in the plans: every planned position ``p_k`` costs ``γ^k λ r(p_k)``,
+the chance that one step of this robot's position noise carries it from there into an obstacle or
+across a wall (:func:`position_risk`: the Gaussian tail of each clearance along its outward
+normal). Unlike the margins, which are a wall at ``z_p`` stds, it prices each step by how likely
+contact is from there, so a plan keeps away from edges where that is cheap and spends the risk
+where the tracking needs it.
+
 **Detours** (``CECSettings.detour``, in the controller): a disc centred on the reference is a
 symmetric obstacle, and the plan that stops in front of it is a stationary point of the NLP (the
 lateral gradient vanishes by symmetry) that warm starts keep. When the reference enters a disc's
@@ -131,6 +139,7 @@ controller (:func:`stage_bounds`); the rows are listed in :class:`NLPLayout`.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -516,6 +525,52 @@ def _pose_cost(pb: _Problem):
     return cost
 
 
+def gaussian_tail(x, erf=math.erf):
+    """``Q(x) = 1 − Φ(x) = (1 − erf(x/√2))/2``, the standard normal's upper tail (``erf``: the
+    math module's or CasADi's; absolute error about 1e-16, which is what a cost needs)."""
+    return 0.5 * (1.0 - erf(x / math.sqrt(2.0)))
+
+
+def position_risk(pb: _Problem, k: int) -> ca.SX:
+    r"""The risk cost's ``r(p_k)`` at the planned position ``p_k`` (before its weight).
+
+    .. math::
+
+        r(p) = \sum_j Q\big(d_j(p) / σ_{n_j}\big)
+            + Q\big(\tfrac{p_x − x_0}{σ_x}\big) + Q\big(\tfrac{x_1 − p_x}{σ_x}\big)
+            + Q\big(\tfrac{p_y − y_0}{σ_y}\big) + Q\big(\tfrac{y_1 − p_y}{σ_y}\big)
+
+    ``d_j``: the clearance of disc ``j`` (``‖p − c_j‖ − r_j``) or the smooth margin of a box or
+    polygon (:func:`polygon_margin`), ``σ_{n_j} = \sqrt{σ_x² n_x² + σ_y² n_y²}`` the position
+    noise along its outward normal ``n``: the tangent-line union bound of
+    :func:`gpijax.safety.position_risk`, whose walls are the exact product (the sum is above it
+    by at most the product of two tails).
+    """
+    sx, sy = (max(float(s), safety.MIN_STD) for s in pb.scenario.robot.noise_std[:2])
+
+    def q(d, nx, ny):
+        return gaussian_tail(d / ca.sqrt(sx**2 * nx**2 + sy**2 * ny**2), erf=ca.erf)
+
+    p, risk = pb.P[k], 0
+    for cx, cy, rad in pb.obstacles:
+        dist = ca.sqrt((p[0] - cx) ** 2 + (p[1] - cy) ** 2 + 1e-12)
+        risk += q(dist - rad, (p[0] - cx) / dist, (p[1] - cy) / dist)
+    delta = pb.settings.shape_smoothing
+    for (nrm, off), sk in zip(pb.planes, pb.S_shape[k], strict=True):
+        nx, ny = polygon_normal(p, nrm, off, delta)
+        risk += q(sk, nx, ny)
+    x0, x1, y0, y1 = pb.scenario.world.workspace
+    risk += q(p[0] - x0, 1.0, 0.0) + q(x1 - p[0], 1.0, 0.0)
+    risk += q(p[1] - y0, 0.0, 1.0) + q(y1 - p[1], 0.0, 1.0)
+    return risk
+
+
+def _risk_cost(pb: _Problem):
+    """``Σ_{k=1..N} γ^k r(p_k)`` (:func:`position_risk`), before its weight."""
+    gamma = pb.scenario.cost.gamma
+    return sum(gamma**k * position_risk(pb, k) for k in range(1, pb.N + 1))
+
+
 def _terminal_cost(pb: _Problem, value_fn: ca.Function | None):
     """``γ^N V_f(e_N)`` of ``settings.terminal`` (``None`` for ``none``)."""
     st, eN, gamma_N = pb.settings, pb.e[-1], pb.scenario.cost.gamma**pb.N
@@ -541,6 +596,8 @@ def _objective(pb: _Problem, value_fn: ca.Function | None):
         cost += gamma * st.face_weight * _facing_cost(pb)
     if st.pose_weight > 0 and pb.N > 1:
         cost += gamma * st.pose_weight * _pose_cost(pb)
+    if st.risk_weight > 0:
+        cost += st.risk_weight * _risk_cost(pb)
     terminal = _terminal_cost(pb, value_fn)
     if terminal is not None:
         cost += terminal

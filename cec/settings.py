@@ -75,6 +75,11 @@ class CECSettings:
             the ``T`` steps of turning in place its next heading needs before the robot can drive
             away (the price GPI's guard and check charge); 0 (the default) switches it off: at
             10 it costs 2-6 % of tracking where the reference runs into discs (docs/defaults.md).
+        risk_weight: weight ``λ`` of the risk cost (:func:`cec.nlp.position_risk`): every
+            planned position ``p_k`` (k = 1..N) costs ``γ^k λ r(p_k)``, the chance that one step
+            of this robot's position noise carries it from there into an obstacle or across a
+            wall, the CEC's counterpart of GPI's ``SolverSettings.risk_cost``; 0 (the default)
+            switches it off.
         face_weight: weight ``w_f`` of the facing cost on a next heading ``θ_1`` that points into
             an obstacle near the robot, so it stays able to drive away (``v ≥ 0``); 0 switches it
             off.
@@ -171,6 +176,12 @@ class CECSettings:
         0.0,
         "CEC: weight w_p of the cost of a step that closes on an obstacle into a pose it must "
         "turn away from in place (0: off)",
+        lo=0.0,
+    )
+    risk_weight: float = number(
+        0.0,
+        "CEC: weight of the chance that one step of noise from a planned position makes "
+        "contact (0: off)",
         lo=0.0,
     )
     face_weight: float = number(

@@ -430,6 +430,7 @@ def test_detour_guess_goes_round_the_disc_on_the_chosen_side():
         "stop_weight",
         "face_weight",
         "pose_weight",
+        "risk_weight",
         "stop_speed",
         "slack_weight",
         "terminal_weight",
@@ -619,6 +620,54 @@ def test_pose_shortfall_by_hand():
     assert pose_shortfall(2.0, 0.6, 1.0, z, 2 * s, rate) == pytest.approx(
         pose_shortfall(1.0, 0.3, 1.0, z, s, rate)
     )
+
+
+def test_risk_cost_in_the_nlp_objective(scenario):
+    """The NLP's objective with ``risk_weight = λ`` exceeds the one without by
+    ``λ Σ_k γ^k r(p_k)``, ``r`` the Gaussian tails of the discs' clearances and the four walls'
+    distances in noise stds, computed here by hand (``statistics.NormalDist``) at planned positions
+    beside a disc, beside a wall and far from both."""
+    from statistics import NormalDist
+
+    tail = NormalDist().cdf
+    quiet = dict(horizon=2, stop_weight=0.0, face_weight=0.0, codegen=False)
+    with_risk = CECController(scenario, CECSettings(risk_weight=3e4, **quiet))
+    without = CECController(scenario, CECSettings(**quiet))
+    gamma, s = scenario.cost.gamma, scenario.robot.noise_std[0]
+    x0, x1, y0, y1 = scenario.world.workspace
+    cx, cy, r = scenario.world.obstacles[1]
+    k = 3
+    ref = [with_risk.ref[(k + i) % with_risk.T] for i in range(3)]
+
+    def hand(p):
+        q = [
+            1.0 - tail((np.hypot(p[0] - ox, p[1] - oy) - orad) / s)
+            for ox, oy, orad in scenario.world.obstacles
+        ]
+        q += [1.0 - tail(d / s) for d in (p[0] - x0, x1 - p[0], p[1] - y0, y1 - p[1])]
+        return sum(q)
+
+    cases = [
+        [(cx - r - 0.15, cy), (cx - r - 0.12, cy + 0.05)],  # beside a disc: 3.75 and 3 stds
+        [(x1 - 0.14, 0.3), (x1 - 0.2, 0.3)],  # beside the x1 wall
+        [(cx - r - 0.9, cy), (cx - r - 0.9, cy - 0.1)],  # far from everything
+    ]
+    wants = []
+    e0 = np.array([ref[0][0] - 0.1, ref[0][1], 0.0])
+    for p1, p2 in cases:
+        E = np.array(
+            [[p[0] - rk[0], p[1] - rk[1], 0.0] for p, rk in zip((p1, p2), ref[1:], strict=True)]
+        )
+        x = with_risk.layout.pack(np.tile([0.5, 0.1], (2, 1)), E, None, e0)
+        f = [
+            float(c.solver.get_function("nlp_f")(x=x, p=c.parameters(k, e0))["f"])
+            for c in (with_risk, without)
+        ]
+        want = gamma * hand(p1) + gamma**2 * hand(p2)
+        assert f[0] - f[1] == pytest.approx(3e4 * want, rel=1e-6, abs=1e-9)
+        wants.append(want)
+    # 3 stds from a disc is a chance of 1.3e-3 a step; a metre away, nothing to speak of
+    assert wants[0] > 1e-3 and wants[1] > 1e-4 and wants[2] < 1e-12
 
 
 def test_pose_cost_in_the_nlp_objective(scenario):
