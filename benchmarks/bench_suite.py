@@ -44,6 +44,8 @@ OLD_COST = ["cost.q=50.0", "cost.qh=0.0", "cost.qn=0.0"]  # the 0.1.0 `tuned` pr
 GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "default": ([], {}, {}),
     "contact probability 1e-5": ([], {}, {"contact_probability": 1e-5}),
+    "contact probability 1e-7": ([], {}, {"contact_probability": 1e-7}),
+    "contact probability 1e-8": ([], {}, {"contact_probability": 1e-8}),
     "one-step guard and check (2026-12-19)": ([], {}, {"guard_turning": False, "turning": False}),
     "no lookahead refinement (before 2026-12-24)": ([], {}, {"refine": 1}),
     "lookahead refine 3": ([], {}, {"refine": 3}),
@@ -89,6 +91,7 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
     "turning cost 50": ([], {"turning_cost": 50.0}, {}),
     "turning cost 100": ([], {"turning_cost": 100.0}, {}),
     "turning cost 300": ([], {"turning_cost": 300.0}, {}),
+    "no risk cost (before 2026-12-24)": ([], {"risk_cost": 0.0}, {}),
     "risk cost 1e4": ([], {"risk_cost": 1e4}, {}),
     "risk cost 3e4": ([], {"risk_cost": 3e4}, {}),
     "risk cost 1e5": ([], {"risk_cost": 1e5}, {}),
@@ -112,10 +115,16 @@ GPI_VARIANTS: dict[str, tuple[list[str], dict, dict]] = {
 CEC_VARIANTS: dict[str, tuple[list[str], dict]] = {
     "default": ([], {}),
     "contact probability 1e-5": ([], {"contact_probability": 1e-5}),
+    "contact probability 1e-7": ([], {"contact_probability": 1e-7}),
+    "contact probability 1e-8": ([], {"contact_probability": 1e-8}),
     "pose cost 2": ([], {"pose_weight": 2.0}),
     "pose cost 10": ([], {"pose_weight": 10.0}),
     "pose cost 30": ([], {"pose_weight": 30.0}),
     "pose cost 100": ([], {"pose_weight": 100.0}),
+    "risk cost 1e4": ([], {"risk_weight": 1e4}),
+    "risk cost 3e4": ([], {"risk_weight": 3e4}),
+    "risk cost 1e5": ([], {"risk_weight": 1e5}),
+    "risk cost 3e5": ([], {"risk_weight": 3e5}),
     "no last-resort check": ([], {"safety": False}),
     "margin 0.14, no check (2026-12-18)": ([], {"margin": 0.14, "safety": False}),
     "ipopt": ([], {"solver": "ipopt"}),
@@ -465,7 +474,8 @@ def bench_grids(quick: bool) -> dict:
 
 def _stress_row(name: str, controller: str, world, episodes: list) -> dict:
     """Safety figures of many episodes: per run the smallest clearance to the free space's edge
-    (discs and walls), then the worst run and the 0.1 % quantile over runs."""
+    (discs and walls), then the worst run and the 0.1 % quantile over runs, and the risk the runs
+    spent (summed ``collision_risk`` and ``outside_risk``)."""
     x0, x1, y0, y1 = world.workspace
     disc, wall, overrides, collisions, outside = [], [], [], 0, 0
     for ep in episodes:
@@ -491,6 +501,9 @@ def _stress_row(name: str, controller: str, world, episodes: list) -> dict:
         "q001_clearance": float(np.quantile(edge, 0.001)),
         "closest_seeds": [int(episodes[i].seed) for i in np.argsort(edge)[:3]],
         "safety_overrides_mean": float(np.mean(overrides)),
+        # the risk the runs spent (gpijax.safety.contact_risk): at least the expected steps
+        "collision_risk": float(sum(ep.scores.get("collision_risk", 0.0) for ep in episodes)),
+        "outside_risk": float(sum(ep.scores.get("outside_risk", 0.0) for ep in episodes)),
     }
 
 
@@ -516,7 +529,8 @@ def bench_stress(quick: bool) -> dict:
                 f"{name:15s} {label:4s} {n} seeds: collision steps {row['collision_steps']}, "
                 f"outside {row['outside_steps']}, min clearance {row['min_clearance']:.3f} m "
                 f"(0.1 % quantile {row['q001_clearance']:.3f}), overrides/run "
-                f"{row['safety_overrides_mean']:.2f}  [{time.perf_counter() - t0:.0f} s]",
+                f"{row['safety_overrides_mean']:.2f}, risk spent {row['collision_risk']:.3f}"
+                f"  [{time.perf_counter() - t0:.0f} s]",
                 flush=True,
             )
     print(table(rows, list(rows[0])))

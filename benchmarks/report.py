@@ -134,10 +134,14 @@ SUITE_RESULTS = (
     "suite_choose_gpi_turncost50",
     "suite_choose_gpi_turncost_onestep",
     "suite_choose_gpi_turncost50_onestep",
+    "suite_choose_gpi_riskcost",
     "suite_choose_cec",
     "suite_choose_cec_pose",
+    "suite_choose_cec_riskcost",
+    "suite_choose_cec_risk",
     "suite_report_variants_pose10",
     "suite_report_variants_turncost50",
+    "suite_report_variants_riskcost",
     "suite_stress",
 )
 
@@ -254,11 +258,28 @@ def _suite_choose_sections() -> list[Section]:
             " W = 100 and 300 with the lookup's one-step guard and check"
             " (`guard_turning=False, turning=False`), against the one-step lookup at W = 0.",
         ),
+        "gpi_riskcost": (
+            "The risk cost in the solve",
+            " `SolverSettings.risk_cost` λ (the state cost λ · `safety.position_risk` of every"
+            " node, 2026-12-24) at three weights against λ = 0 (`gpi default` of that run);"
+            " λ = 3e4 became the default. `collision_risk`: the mean risk a run spends, an upper"
+            " bound on its expected collision steps.",
+        ),
         "cec": ("Choosing the CEC defaults on the suite", ""),
         "cec_pose": (
             "The CEC's pose cost on the choosing seeds",
             " The pose cost (`CECSettings.pose_weight`, the price of turning in place on the next"
             " pose) at three weights against the default (2026-12-20); it stayed off.",
+        ),
+        "cec_riskcost": (
+            "The CEC's risk cost on the choosing seeds",
+            " `CECSettings.risk_weight` λ (the chance of contact from each planned position, as a"
+            " cost, 2026-12-24) at three weights against the default; it stayed off.",
+        ),
+        "cec_risk": (
+            "The CEC's risk spent at a smaller budget and with the pose cost",
+            " The per-step budget p = 1e-8 and the pose cost at weight 10 against the default"
+            " (2026-12-24), measured by the risk each run spends.",
         ),
     }
     out = []
@@ -272,6 +293,8 @@ def _suite_choose_sections() -> list[Section]:
             f" the suite table above reports on other seeds).{note}"
         )
         extra = ["clamped_steps", "stopped_in_margin", "safety_overrides"]
+        if "collision_risk" in choose["rows"][0]:
+            extra.append("collision_risk")
         out.append((title + _tag(quick), _variants_body(choose, intro, COLUMNS + extra)))
     return out
 
@@ -292,6 +315,14 @@ REPORT_VARIANTS = (
         " benchmarks.bench_suite --only report_variants --tag turncost50`, 2026-12-24), an option"
         " that is not the default",
     ),
+    (
+        "suite_report_variants_riskcost",
+        "GPI with and without the risk cost (reporting seeds)",
+        'GPI at λ = 0 (`gpi default` of that run, the solve of before), 3e4 (now the default) and'
+        ' 1e5 beside the CEC default (`GPIJAX_SUITE_VARIANTS="default;risk cost 3e4;risk cost 1e5"'
+        " python -m benchmarks.bench_suite --only report_variants --tag riskcost`, 2026-12-24);"
+        " `collision_risk` is the mean risk a run spends",
+    ),
 )
 
 
@@ -310,6 +341,8 @@ def _suite_variants_section() -> list[Section]:
             " rows of the suite table."
         )
         extra = ["stopped_in_margin", "safety_overrides", "step_ms_median"]
+        if "collision_risk" in doc["rows"][0]:
+            extra.append("collision_risk")
         out.append((title + _tag(quick), _variants_body(doc, intro, COLUMNS + extra)))
     return out
 

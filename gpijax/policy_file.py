@@ -102,7 +102,7 @@ class PolicyTable:
     @property
     def settings(self) -> SolverSettings:
         """The :class:`~gpijax.settings.SolverSettings` the policy was solved with."""
-        from .settings import SolverSettings
+        from .settings import ADDED_FIELDS, SolverSettings
 
         try:
             d = json.loads(self.attrs["settings_json"])
@@ -114,6 +114,9 @@ class PolicyTable:
                 d.setdefault("policy_tol", 0.0)
                 # files written before the time-ordered sweeps were solved by policy iteration
                 d.setdefault("method", "mpi")
+                # fields added later are left out of the dict at the value they had before
+                for name, before in ADDED_FIELDS.items():
+                    d.setdefault(name, before)
             return SolverSettings(
                 **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
             )

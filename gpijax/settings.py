@@ -25,6 +25,10 @@ MPI_EVAL_SWEEPS = 5  # the evaluation sweeps per improvement of "mpi" when eval_
 #: Fields added after policy files were first written, with the value that means "as before":
 #: left out of :meth:`SolverSettings.to_dict` at that value (older files' hashes still hold).
 ADDED_FIELDS = {"turning_cost": 0.0, "risk_cost": 0.0}
+#: The solve's price of one expected contact step (``SolverSettings.risk_cost``, ``--risk-cost``):
+#: chosen on the suite's seeds 0..19 (2026-12-24) among 0, 1e4, 3e4 and 1e5 as the weight that
+#: spends the least risk with no scenario tracking more than 2 % worse (docs/defaults.md).
+DEFAULT_RISK_COST = 3e4
 #: How :class:`~gpijax.lookup.LookupController` reads a solved policy, and the default of the
 #: library, the CLI (``--lookup``), the demo and the notebooks (defined here once, JAX- and
 #: h5py-free, so the CLI can list them without importing the lookup module).
@@ -143,7 +147,8 @@ class SolverSettings:
             ``turning_cost`` times how far that turn takes its clearance into the risk budget's
             margin (:func:`gpijax.safety.turning_ramp`), so the solve plans approaches that do
             not stop or turn facing an edge.
-        risk_cost: weight of the risk a node spends in the state cost (0: off): a node costs
+        risk_cost: weight ``λ`` of the risk a node spends in the state cost (:data:`DEFAULT_RISK_COST`;
+            0: off, the solve before 2026-12-24): a node costs
             ``risk_cost`` times the chance that one step of the position noise carries a robot
             standing there into an obstacle or out of the workspace
             (:func:`gpijax.safety.position_risk`: the full Gaussian tail, which the transition
@@ -200,7 +205,9 @@ class SolverSettings:
         0.0, "state cost weight of the turning in place a pose needs beside an edge", lo=0.0
     )
     risk_cost: float = number(
-        0.0, "state cost weight of the chance of contact in one step from a node", lo=0.0
+        DEFAULT_RISK_COST,
+        "state cost weight of the chance of contact in one step from a node (0: off)",
+        lo=0.0,
     )
 
     def __post_init__(self):

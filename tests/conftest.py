@@ -55,7 +55,10 @@ def copy_and_edit():
 def _assert_matches_exact(sol, V_ex, pi_ex, Q_ex, max_differing: float = 0.05) -> None:
     """A solve against an exact solution ``(V, π, Q)`` of shape ``(T, S[, U])``: converged,
     values to 1e-5 relative, and the same policy up to ties (where the actions differ, both are
-    optimal under the exact Q to 1e-5), with fewer than ``max_differing`` of the states differing."""
+    optimal under the exact Q to 1e-5, or within the solver's own tie rule, ``TIE_RTOL`` of the
+    value scale ``‖V‖∞``), with fewer than ``max_differing`` of the states differing."""
+    from gpijax.kernels import TIE_RTOL
+
     assert sol.converged
     T, S = V_ex.shape
     V = sol.value.reshape(T, S).astype(float)
@@ -63,7 +66,8 @@ def _assert_matches_exact(sol, V_ex, pi_ex, Q_ex, max_differing: float = 0.05) -
     pi = sol.policy.reshape(T, S)
     diff = pi != pi_ex
     q_sol = np.take_along_axis(Q_ex, pi[..., None], axis=-1)[..., 0]
-    np.testing.assert_allclose(q_sol[diff], Q_ex.min(axis=-1)[diff], rtol=1e-5)
+    tie = TIE_RTOL * max(1.0, float(np.abs(V_ex).max()))
+    np.testing.assert_allclose(q_sol[diff], Q_ex.min(axis=-1)[diff], rtol=1e-5, atol=tie)
     assert diff.mean() < max_differing
 
 

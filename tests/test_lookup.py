@@ -144,9 +144,12 @@ def test_off_grid_robot_does_not_park_facing_a_disc():
     from gpijax.simulation import simulate
 
     s = load_scenario("disc-between", overrides=["episode.steps=60"])
-    # the table this case was built on (the grid and transitions of before 2026-12-23): a myopic
+    # the table this case was built on (the grid and transitions of before 2026-12-23, no risk
+    # cost: the risk cost of 2026-12-24 keeps even a myopic lookup off the disc here): a myopic
     # controller parks on it, which is the premise checked below
-    grid = dict(res=(11, 11, 20), controls=(6, 11), extent=1.0, heading_transition="gaussian")
+    grid = dict(
+        res=(11, 11, 20), controls=(6, 11), extent=1.0, heading_transition="gaussian", risk_cost=0.0
+    )
     tab, _ = solve_cached(s, SolverSettings(**grid))
 
     def parked(ctrl):

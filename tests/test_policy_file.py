@@ -100,6 +100,21 @@ def test_settings_of_a_file_from_before_the_ordered_sweeps(solved, tmp_path, cop
     assert SMALL.method == "ordered"  # today's default, which it must not take
 
 
+def test_settings_of_a_file_from_before_the_risk_cost(solved, tmp_path, copy_and_edit):
+    """A file written before ``risk_cost`` existed (its settings have no such key) was solved
+    without it, and its settings read back with ``risk_cost = 0`` (not today's default)."""
+    import json
+
+    def edit(f):
+        d = json.loads(f.attrs["settings_json"])
+        d.pop("risk_cost", None)
+        f.attrs["settings_json"] = json.dumps(d)
+
+    p = copy_and_edit(solved[2], tmp_path / "old.h5", edit)
+    assert load_policy(p).settings.risk_cost == 0.0
+    assert SMALL.risk_cost > 0.0  # today's default, which it must not take
+
+
 def test_missing_dataset(solved, tmp_path, copy_and_edit):
     p = copy_and_edit(solved[2], tmp_path / "m.h5", lambda f: f.__delitem__("value"))
     with pytest.raises(PolicyFileError, match="missing dataset /value"):

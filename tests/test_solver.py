@@ -342,8 +342,8 @@ def test_turning_cost_adds_the_turning_ramp_of_every_node():
 def test_risk_cost_adds_the_one_step_contact_chance_of_every_node():
     """``risk_cost`` adds ``λ · P(contact in one step from the node's position)`` to the state
     cost, here by hand from Q of each edge's clearance in its noise std (the two discs and the
-    four walls of the default world), the same for every heading; at its default 0 the
-    settings' dict and content hash are those of before it existed."""
+    four walls of the default world), the same for every heading; at 0 (off) the settings' dict
+    and content hash are those of before it existed."""
     import math
     from statistics import NormalDist
 
@@ -352,7 +352,7 @@ def test_risk_cost_adds_the_one_step_contact_chance_of_every_node():
     from gpijax.scenario import Scenario
 
     s = Scenario()
-    small = SolverSettings(res=(9, 9, 8), controls=(3, 3))
+    small = SolverSettings(res=(9, 9, 8), controls=(3, 3), risk_cost=0.0)
     base = build_mdp(s, small)
     priced = build_mdp(s, dataclasses.replace(small, risk_cost=1e4))
     g, ref = base.grid, base.reference
@@ -375,6 +375,7 @@ def test_risk_cost_adds_the_one_step_contact_chance_of_every_node():
     assert np.allclose(priced.stage_state, want, rtol=1e-6)
     assert "risk_cost" not in small.to_dict()
     assert dataclasses.replace(small, risk_cost=1e4).to_dict()["risk_cost"] == 1e4
+    assert SolverSettings().to_dict()["risk_cost"] == 3e4  # the default is on
     assert content_hash(s, small) != content_hash(s, dataclasses.replace(small, risk_cost=1e4))
 
 
