@@ -318,7 +318,7 @@ REPORT_VARIANTS = (
     (
         "suite_report_variants_riskcost",
         "GPI with and without the risk cost (reporting seeds)",
-        'GPI at λ = 0 (`gpi default` of that run, the solve of before), 3e4 (now the default) and'
+        "GPI at λ = 0 (`gpi default` of that run, the solve of before), 3e4 (now the default) and"
         ' 1e5 beside the CEC default (`GPIJAX_SUITE_VARIANTS="default;risk cost 3e4;risk cost 1e5"'
         " python -m benchmarks.bench_suite --only report_variants --tag riskcost`, 2026-12-24);"
         " `collision_risk` is the mean risk a run spends",
