@@ -33,13 +33,15 @@ class EpisodeResult:
     """Per-step arrays of one episode and its scores.
 
     Attributes:
-        states: ``(K + 1, 3)``; references: ``(K + 1, 3)`` (reference of the same step);
-        controls: ``(K, 2)`` as applied (after clipping); step_ms: ``(K,)`` controller time;
-        times: ``(K + 1,)`` in seconds; scores: dict of :data:`gpijax.scores.SCORE_NAMES`, plus
-        ``collision_risk`` and ``outside_risk`` (the risk the run spent:
-        :func:`gpijax.safety.contact_risk` summed over its steps; their means over seeds bound
-        the expected ``collision_steps`` and ``outside_steps``) and the controller's own
-        ``episode_stats``.
+        states: ``(K + 1, 3)``.
+        references: ``(K + 1, 3)`` (reference of the same step).
+        controls: ``(K, 2)`` as applied (after clipping).
+        step_ms: ``(K,)`` controller time.
+        times: ``(K + 1,)`` in seconds.
+        scores: dict of :data:`gpijax.scores.SCORE_NAMES`, plus ``collision_risk`` and
+            ``outside_risk`` (the risk the run spent, :func:`gpijax.safety.contact_risk` summed
+            over its steps; their means over seeds bound the expected ``collision_steps`` and
+            ``outside_steps``) and the controller's own ``episode_stats``.
     """
 
     states: np.ndarray
