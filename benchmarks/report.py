@@ -347,23 +347,40 @@ def _suite_variants_section() -> list[Section]:
     return out
 
 
+#: The stress runs of ``bench_suite --only stress``: (result, title).
+STRESS_RESULTS = (
+    ("suite_stress", "Stress: many seeds of every suite scenario"),
+    ("suite_stress_gpi_riskcost", "Stress: GPI with the risk cost in the solve (2026-12-24)"),
+)
+
+
 def _stress_section() -> list[Section]:
     """Both controllers' defaults on many seeds of every suite scenario."""
-    stress, quick = _load("suite_stress")
-    if not stress:
-        return []
-    first, last = stress["seeds"]
-    body = (
-        f"Seeds {first}..{last} ({last - first + 1} per scenario and controller), package"
-        " defaults (`python -m benchmarks.bench_suite --only stress`). Clearances in metres to"
-        " the free space's edge; `q001_clearance`: the 0.1 % quantile of each run's smallest"
-        " clearance (discs and walls)."
-        + (f" Sources: {'; '.join(stress['sources'])}." if stress.get("sources") else "")
-        + (f" Not run: {', '.join(stress['not_run'])}." if stress.get("not_run") else "")
-        + "\n\n"
-        + table(stress["rows"], STRESS_COLUMNS)
-    )
-    return [("Stress: many seeds of every suite scenario" + _tag(quick), body)]
+    out = []
+    for name, title in STRESS_RESULTS:
+        stress, quick = _load(name)
+        if not stress:
+            continue
+        first, last = stress["seeds"]
+        risk = [c for c in ("collision_risk", "outside_risk") if c in stress["rows"][0]]
+        body = (
+            f"Seeds {first}..{last} ({last - first + 1} per scenario and controller), package"
+            " defaults (`python -m benchmarks.bench_suite --only stress`). Clearances in metres to"
+            " the free space's edge; `q001_clearance`: the 0.1 % quantile of each run's smallest"
+            " clearance (discs and walls)."
+            + (
+                " `collision_risk`, `outside_risk`: the risk the runs spent, summed (at least the"
+                " expected number of such steps)."
+                if risk
+                else ""
+            )
+            + (f" Sources: {'; '.join(stress['sources'])}." if stress.get("sources") else "")
+            + (f" Not run: {', '.join(stress['not_run'])}." if stress.get("not_run") else "")
+            + "\n\n"
+            + table(stress["rows"], STRESS_COLUMNS + risk)
+        )
+        out.append((title + _tag(quick), body))
+    return out
 
 
 #: Columns of the per-seed stress re-runs (``benchmarks/results/stress_seeds.jsonl``).
