@@ -426,6 +426,22 @@ def _stress_seeds_section() -> list[Section]:
     return [("Stress re-runs, seed by seed", body)]
 
 
+def _holdout_section() -> list[Section]:
+    """GPI's risk cost on scenarios outside the suite (``benchmarks.holdout``)."""
+    doc, quick = _load("holdout_risk_cost")
+    if not doc:
+        return []
+    first, last = doc["seeds"]
+    body = (
+        f"Seeds {first}..{last} of suite worlds with robots no default was chosen on"
+        " (`python -m benchmarks.holdout`): GPI solved without the risk cost (`risk_cost` 0) and"
+        " with the default 3e4. `vs_no_risk_cost`: the tracking error's change; `risk_per_1000`:"
+        " expected contact steps per 1000 seeds from the risk the runs spent.\n\n"
+        + table(doc["rows"], list(doc["rows"][0]))
+    )
+    return [("Scenarios outside the suite: the risk cost" + _tag(quick), body)]
+
+
 def _suite_sections() -> list[Section]:
     """The scenario suite: defaults on the reporting seeds, alternatives on the choosing seeds."""
     return (
@@ -435,6 +451,7 @@ def _suite_sections() -> list[Section]:
         + _suite_variants_section()
         + _stress_section()
         + _stress_seeds_section()
+        + _holdout_section()
     )
 
 
