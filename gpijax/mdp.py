@@ -15,6 +15,10 @@ where ``c_obs`` is the prohibitive cost of a node whose position lies inside an 
 ``obstacle_margin``: a signed distance :meth:`~gpijax.scenario.World.clearance` below it, for discs,
 boxes and polygons alike) or outside the workspace (the seed's "∞", configurable as
 ``obstacle_cost``).
+Two more terms are added to ``ℓ_s`` where their weights are positive: ``λ r(r_t + p̄)`` with
+``λ = risk_cost`` (default 3e4), ``r`` the chance that one step of the position noise carries the
+robot from that position into an obstacle or out of the workspace (:func:`risk_costs`), and
+``W b`` with ``W = turning_cost`` (default 0), the price of turning (:func:`turning_costs`).
 
 Noise-free means (seed eq. 5-6) from node ``(x, y, θ)`` at time t under ``(v, ω)``::
 
