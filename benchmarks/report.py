@@ -201,7 +201,10 @@ def _bound_section() -> list[Section]:
 
 
 def _variants_body(doc: dict, intro: str, columns: list[str]) -> str:
-    """A suite run of controller variants: ``intro``, the summary over the suite, the rows."""
+    """A suite run of controller variants: ``intro``, the summary over the suite, the rows (with
+    the risk the runs spent, ``collision_risk``, where the run measured it)."""
+    if "collision_risk" in doc["rows"][0]:
+        columns = columns + ["collision_risk"]
     return (
         intro
         + "\n\n"
@@ -293,8 +296,6 @@ def _suite_choose_sections() -> list[Section]:
             f" the suite table above reports on other seeds).{note}"
         )
         extra = ["clamped_steps", "stopped_in_margin", "safety_overrides"]
-        if "collision_risk" in choose["rows"][0]:
-            extra.append("collision_risk")
         out.append((title + _tag(quick), _variants_body(choose, intro, COLUMNS + extra)))
     return out
 
@@ -341,8 +342,6 @@ def _suite_variants_section() -> list[Section]:
             " rows of the suite table."
         )
         extra = ["stopped_in_margin", "safety_overrides", "step_ms_median"]
-        if "collision_risk" in doc["rows"][0]:
-            extra.append("collision_risk")
         out.append((title + _tag(quick), _variants_body(doc, intro, COLUMNS + extra)))
     return out
 
