@@ -117,9 +117,8 @@ The **risk cost** (``CECSettings.risk_weight = λ > 0``; off by default) is GPI'
 ``SolverSettings.risk_cost`` in the plans: every planned position ``p_k`` costs ``γ^k λ r(p_k)``,
 the chance that one step of this robot's position noise carries it from there into an obstacle or
 across a wall (:func:`position_risk`: the Gaussian tail of each clearance along its outward
-normal). Unlike the margins, which are a wall at ``z_p`` stds, it prices each step by how likely
-contact is from there, so a plan keeps away from edges where that is cheap and spends the risk
-where the tracking needs it.
+normal). Measured on the suite it lowers nothing: the CEC spends its risk after the noise has
+pushed the robot inside the margin, where no plan can avoid it (docs: "Choosing the defaults").
 
 **Detours** (``CECSettings.detour``, in the controller): a disc centred on the reference is a
 symmetric obstacle, and the plan that stops in front of it is a stationary point of the NLP (the
@@ -525,10 +524,11 @@ def _pose_cost(pb: _Problem):
     return cost
 
 
-def gaussian_tail(x, erf=math.erf):
-    """``Q(x) = 1 − Φ(x) = (1 − erf(x/√2))/2``, the standard normal's upper tail (``erf``: the
-    math module's or CasADi's; absolute error about 1e-16, which is what a cost needs)."""
-    return 0.5 * (1.0 - erf(x / math.sqrt(2.0)))
+def _casadi_tail(x):
+    """``Q(x) = 1 − Φ(x) = (1 − erf(x/√2))/2`` of a CasADi expression (CasADi has no erfc:
+    absolute error about 1e-16, which is what a cost needs; NumPy's exact tail is
+    :func:`gpijax.safety.gaussian_tail`)."""
+    return 0.5 * (1.0 - ca.erf(x / math.sqrt(2.0)))
 
 
 def position_risk(pb: _Problem, k: int) -> ca.SX:
@@ -549,7 +549,7 @@ def position_risk(pb: _Problem, k: int) -> ca.SX:
     sx, sy = (max(float(s), safety.MIN_STD) for s in pb.scenario.robot.noise_std[:2])
 
     def q(d, nx, ny):
-        return gaussian_tail(d / ca.sqrt(sx**2 * nx**2 + sy**2 * ny**2), erf=ca.erf)
+        return _casadi_tail(d / ca.sqrt(sx**2 * nx**2 + sy**2 * ny**2))
 
     p, risk = pb.P[k], 0
     for cx, cy, rad in pb.obstacles:
